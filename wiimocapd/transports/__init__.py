@@ -1,0 +1,1 @@
+"""Transports: anything that reads and writes one Wii Remote report ``[report_id, payload...]``."""
