@@ -65,3 +65,19 @@ class ConfigError(WiimocapError, ValueError):
 
 class SyncError(WiimocapError):
     """No fist strike could be found to align mocap and sensors."""
+
+
+class WireError(WiimocapError, ValueError):
+    """ZeroMQ frames that do not decode as a wiimocapd message (bad topic, msgpack or schema)."""
+
+
+class ConvergenceWarning(UserWarning):
+    """A fit finished but its result may be poor (e.g. an optimiser stopped early), as sklearn."""
+
+
+class CapacityWarning(UserWarning):
+    """A hyperparameter was lowered because the data cannot support it (gmcluster start order)."""
+
+
+class EndOfRecording(TransportError):
+    """A replayed recording has no more reports: the replay equivalent of the device going away."""

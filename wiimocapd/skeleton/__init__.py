@@ -1,1 +1,71 @@
-"""skeleton package."""
+"""Skeletons and poses: BVH I/O, quaternions ``[w, x, y, z]``, forward kinematics, the 18-joint pose set.
+
+Pure numpy/scipy; the only file I/O is ``read_bvh``/``write_bvh``/``load_motion``.
+"""
+
+from wiimocapd.skeleton import quat
+from wiimocapd.skeleton.bvh import BVHClip, BVHJoint, format_bvh, parse_bvh, read_bvh, write_bvh
+from wiimocapd.skeleton.jointset import (
+    BANDAI_MAP,
+    CMU_DAZ_MAP,
+    CMU_MOTIONBUILDER_MAP,
+    JOINTS_18,
+    JOINTS_19,
+    SENSOR_SEGMENTS,
+    JointMap,
+    JointMapError,
+    JointSet,
+    Pose,
+    detect_joint_map,
+    extract_pose,
+    pose_to_motion,
+    pose_vectors,
+    skeleton_for_jointset,
+)
+from wiimocapd.skeleton.kinematics import (
+    Motion,
+    Skeleton,
+    clip_to_motion,
+    drop_tpose_frame,
+    forward_kinematics,
+    is_tpose_first_frame,
+    load_motion,
+    motion_to_clip,
+    resample,
+    skeleton_from_clip,
+)
+
+__all__ = [
+    "quat",
+    "BVHClip",
+    "BVHJoint",
+    "format_bvh",
+    "parse_bvh",
+    "read_bvh",
+    "write_bvh",
+    "BANDAI_MAP",
+    "CMU_DAZ_MAP",
+    "CMU_MOTIONBUILDER_MAP",
+    "JOINTS_18",
+    "JOINTS_19",
+    "SENSOR_SEGMENTS",
+    "JointMap",
+    "JointMapError",
+    "JointSet",
+    "Pose",
+    "detect_joint_map",
+    "extract_pose",
+    "pose_to_motion",
+    "pose_vectors",
+    "skeleton_for_jointset",
+    "Motion",
+    "Skeleton",
+    "clip_to_motion",
+    "drop_tpose_frame",
+    "forward_kinematics",
+    "is_tpose_first_frame",
+    "load_motion",
+    "motion_to_clip",
+    "resample",
+    "skeleton_from_clip",
+]

@@ -1,0 +1,110 @@
+"""systemd/udev files: the unit verifies and keeps its hardening; rules match Bluetooth nodes."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+SYSTEMD = Path(__file__).resolve().parent.parent / "systemd"
+UNIT = SYSTEMD / "wiimocapd.service"
+
+
+def unit_settings() -> dict[str, list[str]]:
+    """Key -> values of the unit file (comments dropped, repeated keys kept)."""
+    out: dict[str, list[str]] = {}
+    for line in UNIT.read_text().splitlines():
+        if line and not line.startswith(("#", ";", "[")) and "=" in line:
+            key, _, value = line.partition("=")
+            out.setdefault(key.strip(), []).append(value.strip())
+    return out
+
+
+def systemd_analyze() -> str:
+    exe = shutil.which("systemd-analyze")
+    if exe is None:
+        pytest.skip("systemd-analyze not installed")
+    return exe
+
+
+def runnable_copy(tmp_path: Path) -> Path:
+    """The unit with ExecStart pointing at an existing binary, so verify checks the rest."""
+    text = re.sub(r"^ExecStart=.*$", "ExecStart=/bin/true", UNIT.read_text(), flags=re.M)
+    copy = tmp_path / "wiimocapd.service"
+    copy.write_text(text)
+    return copy
+
+
+def test_unit_passes_systemd_analyze_verify(tmp_path: Path) -> None:
+    exe = systemd_analyze()
+    proc = subprocess.run([exe, "verify", str(runnable_copy(tmp_path))], capture_output=True,
+                          text=True, timeout=30)
+    out = proc.stdout + proc.stderr
+    if proc.returncode != 0 and re.search(r"Failed to (connect|initialize)|No such file.*bus", out):
+        pytest.skip(f"systemd-analyze verify unusable here: {out.strip()[:200]}")
+    assert proc.returncode == 0, out
+    assert "wiimocapd.service" not in out, out  # no warnings about our unit either
+
+
+def test_unit_exposure_is_at_most_3(tmp_path: Path) -> None:
+    exe = systemd_analyze()
+    proc = subprocess.run([exe, "security", "--offline=yes", "--no-pager",
+                           str(runnable_copy(tmp_path))], capture_output=True, text=True,
+                          timeout=30)
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", proc.stdout + proc.stderr)
+    if m is None:
+        pytest.skip(f"systemd-analyze security --offline unsupported: {proc.stderr.strip()[:200]}")
+    assert float(m[1]) <= 3.0, proc.stdout
+
+
+def test_unit_essentials() -> None:
+    s = unit_settings()
+    assert s["Type"] == ["notify"] and s["WatchdogSec"] == ["5"]
+    assert s["ExecStart"] == ["/usr/bin/wiimocapd run --config /etc/wiimocapd/wiimocapd.toml"]
+    assert s["ExecReload"] == ["/bin/kill -HUP $MAINPID"] and s["Restart"] == ["on-failure"]
+    assert (s["User"], s["Group"]) == (["wiimocapd"], ["wiimocapd"])
+    # hidraw must stay reachable under the sandbox
+    assert s["PrivateDevices"] == ["no"] and s["DeviceAllow"] == ["char-hidraw rw"]
+    for key, value in [("ProtectSystem", "strict"), ("ProtectHome", "yes"), ("PrivateTmp", "yes"),
+                       ("NoNewPrivileges", "yes"), ("CapabilityBoundingSet", ""),
+                       ("AmbientCapabilities", ""), ("MemoryDenyWriteExecute", "yes"),
+                       ("IPAddressDeny", "any"), ("IPAddressAllow", "localhost"),
+                       ("UMask", "0077"), ("RuntimeDirectory", "wiimocapd"),
+                       ("StateDirectory", "wiimocapd"), ("ConfigurationDirectory", "wiimocapd")]:
+        assert s[key] == [value], key
+    assert s["RestrictAddressFamilies"] == ["AF_UNIX AF_INET AF_INET6 AF_NETLINK"]
+    assert "@system-service" in s["SystemCallFilter"]
+
+
+def test_udev_rule_matches_bluetooth_hid_names_not_usb_attrs() -> None:
+    rules = [ln for ln in (SYSTEMD / "70-wiimocapd.rules").read_text().splitlines()
+             if ln and not ln.startswith("#")]
+    assert rules == [
+        f'KERNEL=="hidraw*", SUBSYSTEM=="hidraw", KERNELS=="0005:057E:{pid}.*", MODE="0660", '
+        f'GROUP="wiimocapd"' for pid in ("0306", "0330")
+    ]
+
+
+def test_sysusers_creates_the_group_the_rule_names(tmp_path: Path) -> None:
+    line = next(ln for ln in (SYSTEMD / "wiimocapd.sysusers").read_text().splitlines()
+                if ln.startswith("u "))
+    assert line.split()[:2] == ["u", "wiimocapd"]
+    exe = shutil.which("systemd-sysusers")
+    if exe is None:
+        return
+    (tmp_path / "etc").mkdir()
+    proc = subprocess.run(
+        [exe, "--dry-run", f"--root={tmp_path}", str(SYSTEMD / "wiimocapd.sysusers")],
+        capture_output=True, text=True, timeout=30,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Creating group 'wiimocapd'" in proc.stdout + proc.stderr
+
+
+def test_modprobe_file_blacklists_the_kernel_driver() -> None:
+    lines = [ln for ln in (SYSTEMD / "wiimocapd-modprobe.conf").read_text().splitlines()
+             if ln and not ln.startswith("#")]
+    assert lines == ["blacklist hid_wiimote"]

@@ -1,0 +1,7 @@
+"""``python -m wiimocapd``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,414 @@
+"""Daemon configuration: TOML file -> frozen dataclasses, CLI flags on top, all errors at once.
+
+``load_config(path, overrides)`` reads ``/etc/wiimocapd/wiimocapd.toml`` (or ``--config``),
+applies flag overrides given as dotted keys (``{"publish.endpoints": [...]}``, as python-can's
+``load_config`` puts args over files), validates everything once and reports every bad key in a
+single :class:`ConfigError`. Pieces are then passed down (``SlotConfig`` to a reader,
+``PublishConfig`` to the publisher); nothing reads a config global.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Final
+
+from wiimocapd.errors import ConfigError
+from wiimocapd.publish.publisher import DEFAULT_ENDPOINT, check_endpoint
+
+DEFAULT_PATH: Final = "/etc/wiimocapd/wiimocapd.toml"
+
+SEGMENTS: Final = (
+    "forearm_l", "upperarm_l", "forearm_r", "upperarm_r", "shin_l", "thigh_l", "shin_r", "thigh_r"
+)  # fmt: skip
+"""Body segments a sensor can sit on; the default slot layout uses them in this order."""
+
+LOG_LEVELS: Final = ("debug", "info", "warning", "error", "critical")
+_BDADDR_RE: Final = re.compile(r"[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}")
+
+
+@dataclass(frozen=True)
+class SlotConfig:
+    """One Wii Remote slot: which remote (by Bluetooth address) and where its two sensors sit."""
+
+    slot: int
+    remote: str
+    nunchuk: str
+    address: str | None = None
+    """Upper-case ``00:1F:32:AA:BB:CC``; None takes the next unassigned remote that connects."""
+
+
+DEFAULT_SLOTS: Final = (
+    SlotConfig(0, "forearm_l", "upperarm_l"),
+    SlotConfig(1, "forearm_r", "upperarm_r"),
+    SlotConfig(2, "shin_l", "thigh_l"),
+    SlotConfig(3, "shin_r", "thigh_r"),
+)
+
+
+@dataclass(frozen=True)
+class ControllersConfig:
+    """The four slots, always all present and sorted by slot number."""
+
+    slots: tuple[SlotConfig, ...] = DEFAULT_SLOTS
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """The 8 sensor names in wire order: slot 0 remote, slot 0 nunchuk, slot 1 remote, ..."""
+        return tuple(name for s in self.slots for name in (s.remote, s.nunchuk))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Where the trained motion model lives; the daemon falls back to the bundled one."""
+
+    path: str = "/var/lib/wiimocapd/model.npz"
+    fallback_to_bundled: bool = True
+
+
+@dataclass(frozen=True)
+class PublishConfig:
+    """ZeroMQ PUB endpoints and their safety switches (see docs/wire-format.md)."""
+
+    endpoints: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    allow_remote: bool = False
+    curve_secret_key_file: str | None = None
+    curve_client_keys_file: str | None = None
+    """Allow-list of client public keys; None accepts any CURVE client (encryption only)."""
+    sndhwm: int = 100
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """One Euro filter on joint rotations (Casiez 2012): cutoff in Hz, beta per rad/s."""
+
+    min_cutoff_hz: float = 1.0
+    beta: float = 0.1
+    d_cutoff_hz: float = 1.0
+
+
+@dataclass(frozen=True)
+class CaptureConfig:
+    """Tick rate and link watchdog timings."""
+
+    rate_hz: float = 60.0
+    stale_after_ms: float = 200.0
+    reconnect_after_s: float = 2.0
+    scan_interval_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    """structlog level and renderer; ``json=None`` means JSON when stderr is not a tty."""
+
+    level: str = "info"
+    json: bool | None = None
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole validated configuration."""
+
+    controllers: ControllersConfig = field(default_factory=ControllersConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    publish: PublishConfig = field(default_factory=PublishConfig)
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+    source: str | None = None
+    """The file it was read from, None for built-in defaults."""
+
+
+# ---------------------------------------------------------------------------- value checkers
+# each returns (value, problem); problem "" means fine
+
+
+Check = Callable[[Any], tuple[Any, str]]
+
+
+def _num(lo: float, hi: float, *, lo_open: bool = False) -> Check:
+    """An int or float (not bool) in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+
+    def check(x: Any) -> tuple[Any, str]:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            return x, f"expected a number, got {x!r}"
+        if x < lo or (lo_open and x == lo) or x > hi:
+            return x, f"expected {'>' if lo_open else '>='} {lo} and <= {hi}, got {x!r}"
+        return float(x), ""
+
+    return check
+
+
+def _int(lo: int, hi: int) -> Check:
+    """An int (not bool) in ``[lo, hi]``."""
+
+    def check(x: Any) -> tuple[Any, str]:
+        if isinstance(x, bool) or not isinstance(x, int):
+            return x, f"expected an integer, got {x!r}"
+        if not lo <= x <= hi:
+            return x, f"expected {lo}..{hi}, got {x!r}"
+        return x, ""
+
+    return check
+
+
+def _bool(x: Any) -> tuple[Any, str]:
+    """A TOML boolean."""
+    return (x, "") if isinstance(x, bool) else (x, f"expected true or false, got {x!r}")
+
+
+def _path(x: Any) -> tuple[Any, str]:
+    """A non-empty path string."""
+    return (x, "") if isinstance(x, str) and x else (x, f"expected a file path, got {x!r}")
+
+
+def _opt_path(x: Any) -> tuple[Any, str]:
+    """A path string; "" or a missing key means none."""
+    if x is None or x == "":
+        return None, ""
+    return _path(x)
+
+
+def _segment(x: Any) -> tuple[Any, str]:
+    """One of SEGMENTS."""
+    if x in SEGMENTS:
+        return x, ""
+    return x, f"not a body segment: {x!r} (expected one of {', '.join(SEGMENTS)})"
+
+
+def _address(x: Any) -> tuple[Any, str]:
+    """A Bluetooth address, normalised to upper case; "" means any remote."""
+    if x is None or x == "":
+        return None, ""
+    if isinstance(x, str) and _BDADDR_RE.fullmatch(x):
+        return x.upper(), ""
+    return x, f"not a Bluetooth address: {x!r} (expected e.g. '00:1F:32:AA:BB:CC')"
+
+
+def _level(x: Any) -> tuple[Any, str]:
+    """A log level name, case-insensitive."""
+    if isinstance(x, str) and x.lower() in LOG_LEVELS:
+        return x.lower(), ""
+    return x, f"expected one of {', '.join(LOG_LEVELS)}, got {x!r}"
+
+
+def _json_mode(x: Any) -> tuple[Any, str]:
+    """``"auto"`` (None), true or false."""
+    if x == "auto" or x is None:
+        return None, ""
+    if isinstance(x, bool):
+        return x, ""
+    return x, f"expected \"auto\", true or false, got {x!r}"
+
+
+_SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
+    "model": (ModelConfig, {"path": _path, "fallback_to_bundled": _bool}),
+    "smoothing": (SmoothingConfig, {
+        "min_cutoff_hz": _num(0.0, 1000.0, lo_open=True),
+        "beta": _num(0.0, 1000.0),
+        "d_cutoff_hz": _num(0.0, 1000.0, lo_open=True),
+    }),
+    "capture": (CaptureConfig, {
+        "rate_hz": _num(1.0, 1000.0),
+        "stale_after_ms": _num(0.0, 60_000.0, lo_open=True),
+        "reconnect_after_s": _num(0.0, 3600.0),
+        "scan_interval_s": _num(0.0, 3600.0, lo_open=True),
+    }),
+    "logging": (LoggingConfig, {"level": _level, "json": _json_mode}),
+}  # fmt: skip
+
+
+# --------------------------------------------------------------------------------- validation
+
+
+class _Problems:
+    """Collects ``key.path: message`` lines so every mistake is reported in one go."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def add(self, key: str, message: str) -> None:
+        """Record one problem at ``key``."""
+        self.lines.append(f"{key}: {message}")
+
+    def unknown(self, prefix: str, given: Mapping[str, Any], known: list[str]) -> None:
+        """Report keys not in ``known``, with a did-you-mean hint."""
+        for key in given:
+            if key not in known:
+                close = difflib.get_close_matches(str(key), known, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                self.add(f"{prefix}{key}", f"unknown key{hint}")
+
+
+def _table(p: _Problems, key: str, value: Any) -> Mapping[str, Any]:
+    """A TOML table, or {} plus a problem."""
+    if isinstance(value, Mapping):
+        return value
+    p.add(key, f"expected a table, got {value!r}")
+    return {}
+
+
+def _section(p: _Problems, name: str, raw: Mapping[str, Any]) -> Any:
+    """Build one flat section dataclass from its table."""
+    cls, checks = _SECTIONS[name]
+    p.unknown(f"{name}.", raw, list(checks))
+    kwargs = {}
+    for key, check in checks.items():
+        if key in raw:
+            value, problem = check(raw[key])
+            if problem:
+                p.add(f"{name}.{key}", problem)
+            else:
+                kwargs[key] = value
+    return cls(**kwargs)
+
+
+def _publish(p: _Problems, raw: Mapping[str, Any]) -> PublishConfig:
+    """Build PublishConfig; endpoints are checked against ``allow_remote``."""
+    known = [f.name for f in fields(PublishConfig)]
+    p.unknown("publish.", raw, known)
+    allow_remote = raw.get("allow_remote", False)
+    _, problem = _bool(allow_remote)
+    if problem:
+        p.add("publish.allow_remote", problem)
+        allow_remote = False
+    endpoints = raw.get("endpoints", [DEFAULT_ENDPOINT])
+    if isinstance(endpoints, str):  # a single --endpoint flag
+        endpoints = [endpoints]
+    if not isinstance(endpoints, list | tuple) or not endpoints:
+        p.add("publish.endpoints", f"expected a non-empty list of endpoints, got {endpoints!r}")
+        endpoints = [DEFAULT_ENDPOINT]
+    for i, e in enumerate(endpoints):
+        if problem := check_endpoint(e, allow_remote=allow_remote):
+            p.add(f"publish.endpoints[{i}]", problem)
+    if len(set(endpoints)) != len(endpoints):
+        p.add("publish.endpoints", "lists an endpoint twice")
+    key_file, problem = _opt_path(raw.get("curve_secret_key_file"))
+    if problem:
+        p.add("publish.curve_secret_key_file", problem)
+    clients_file, problem = _opt_path(raw.get("curve_client_keys_file"))
+    if problem:
+        p.add("publish.curve_client_keys_file", problem)
+    if clients_file and not key_file:
+        p.add("publish.curve_client_keys_file", "needs publish.curve_secret_key_file")
+    sndhwm, problem = _int(1, 1_000_000)(raw.get("sndhwm", 100))
+    if problem:
+        p.add("publish.sndhwm", problem)
+    return PublishConfig(
+        endpoints=tuple(endpoints),
+        allow_remote=allow_remote,
+        curve_secret_key_file=key_file,
+        curve_client_keys_file=clients_file,
+        sndhwm=sndhwm if not problem else 100,
+    )
+
+
+def _controllers(p: _Problems, raw: Mapping[str, Any]) -> ControllersConfig:
+    """Merge ``[[controllers.slot]]`` entries into the default layout, slot by slot."""
+    p.unknown("controllers.", raw, ["slot"])
+    entries = raw.get("slot", [])
+    if not isinstance(entries, list):
+        p.add("controllers.slot", "expected an array of tables ([[controllers.slot]])")
+        entries = []
+    slots = {s.slot: s for s in DEFAULT_SLOTS}
+    seen: set[int] = set()
+    for i, entry in enumerate(entries):
+        key = f"controllers.slot[{i}]"
+        entry = _table(p, key, entry)
+        p.unknown(f"{key}.", entry, ["slot", "address", "remote", "nunchuk"])
+        if "slot" not in entry:
+            p.add(f"{key}.slot", "missing (0..3)")
+            continue
+        n, problem = _int(0, 3)(entry["slot"])
+        if problem:
+            p.add(f"{key}.slot", problem)
+            continue
+        if n in seen:
+            p.add(f"{key}.slot", f"slot {n} is configured twice")
+        seen.add(n)
+        values: dict[str, Any] = {}
+        for name, check in (("address", _address), ("remote", _segment), ("nunchuk", _segment)):
+            if name in entry:
+                value, problem = check(entry[name])
+                if problem:
+                    p.add(f"{key}.{name}", problem)
+                else:
+                    values[name] = value
+        base = slots[n]
+        slots[n] = SlotConfig(
+            slot=n,
+            remote=values.get("remote", base.remote),
+            nunchuk=values.get("nunchuk", base.nunchuk),
+            address=values.get("address", base.address),
+        )
+    result = ControllersConfig(tuple(slots[n] for n in sorted(slots)))
+    names = result.sensor_names
+    for name in sorted({s for s in names if names.count(s) > 1}):
+        p.add("controllers.slot", f"segment {name!r} is assigned to more than one sensor")
+    addresses = [s.address for s in result.slots if s.address]
+    for addr in sorted({a for a in addresses if addresses.count(a) > 1}):
+        p.add("controllers.slot", f"address {addr} is assigned to more than one slot")
+    return result
+
+
+def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> None:
+    """Set dotted keys (``"capture.rate_hz"``) in the raw TOML dict; None values are skipped."""
+    for dotted, value in overrides.items():
+        if value is None:  # an argparse flag that was not given
+            continue
+        *tables, leaf = dotted.split(".")
+        node = data
+        for t in tables:
+            child = node.setdefault(t, {})
+            if not isinstance(child, dict):
+                child = node[t] = {}
+            node = child
+        node[leaf] = value
+
+
+def parse_config(
+    data: Mapping[str, Any], overrides: Mapping[str, Any] | None = None, source: str | None = None
+) -> Config:
+    """Validate an already-parsed TOML document (plus overrides) into a Config."""
+    raw: dict[str, Any] = copy.deepcopy(dict(data))
+    _apply_overrides(raw, overrides or {})
+    p = _Problems()
+    names = ["controllers", "publish", *_SECTIONS]
+    p.unknown("", raw, names)
+    tables = {name: _table(p, name, raw.get(name, {})) for name in names}
+    config = Config(
+        controllers=_controllers(p, tables["controllers"]),
+        publish=_publish(p, tables["publish"]),
+        source=source,
+        **{name: _section(p, name, tables[name]) for name in _SECTIONS},
+    )
+    if p.lines:
+        where = source or "configuration"
+        raise ConfigError(f"{where}: {len(p.lines)} problem(s):\n  " + "\n  ".join(p.lines))
+    return config
+
+
+def load_config(path: str | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Read the TOML file at ``path`` (default :data:`DEFAULT_PATH`) and apply ``overrides``.
+
+    A missing default file means built-in defaults; a missing file the user named is an error.
+    """
+    file = Path(path if path is not None else DEFAULT_PATH)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        if path is not None:
+            raise ConfigError(f"{file}: config file not found") from None
+        return parse_config({}, overrides, source=None)
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{file}: cannot read config: {err}") from err
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{file}: not valid TOML: {err}") from err
+    return parse_config(data, overrides, source=str(file))

@@ -1,0 +1,123 @@
+"""Where the eight accelerometers sit on the body, and how each is mounted.
+
+A :class:`SensorSpec` puts one device on one bone (from ``joint`` towards ``child``) at a fraction
+along it, turned by a mounting rotation. Device axes (Wii Remote and Nunchuk alike, as used by this
+project): +Y along the device's long axis (the Wii Remote's IR end, the Nunchuk's cable end
+reversed), +Z out of the button face, +X = Y x Z (right-handed). Strapped on, +Y points along the
+bone towards the child joint and +Z faces away from the body ("face" direction).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import errors
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One accelerometer on the body.
+
+    Attributes
+    ----------
+    name : str
+        Sensor name in frames and on the wire (``forearm_l`` ...).
+    kind : {"remote", "nunchuk"}
+        Which device: sets its range and which half of a controller slot it is.
+    slot : int
+        Controller slot 0..3 (the Nunchuk hangs off the same slot's Wii Remote).
+    joint, child : str
+        Bone the sensor is strapped to, in the joint set's names (``LowerArm_L`` -> ``Hand_L``).
+    fraction : float
+        Position along the bone from ``joint`` (0) to ``child`` (1).
+    face : tuple of 3 floats
+        Direction the button face points, in rest-pose world axes (Y up); only its part
+        perpendicular to the bone counts.
+    standoff_m : float
+        Distance of the sensor from the bone axis along ``face`` (limb radius).
+    """
+
+    name: str
+    kind: str
+    slot: int
+    joint: str
+    child: str
+    fraction: float = 0.6
+    face: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    standoff_m: float = 0.04
+
+
+@dataclass(frozen=True)
+class SensorLayout:
+    """The ordered sensors of a frame; frame column ``3*i:3*i+3`` is sensor ``i``."""
+
+    name: str
+    sensors: tuple[SensorSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.sensors)
+
+    def __len__(self) -> int:
+        return len(self.sensors)
+
+    def index(self, name: str) -> int:
+        """Frame position of a sensor by name."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise errors.ConfigError(f"unknown sensor {name!r}; known: {', '.join(self.names)}"
+                                     ) from None
+
+    def subset(self, names: list[str] | tuple[str, ...]) -> SensorLayout:
+        """The same layout restricted to ``names`` (kept in layout order)."""
+        wanted = set(names)
+        for n in wanted:
+            self.index(n)
+        return SensorLayout(self.name, tuple(s for s in self.sensors if s.name in wanted))
+
+    def feature_columns(self, names: tuple[str, ...] | None = None) -> NDArray[np.int64]:
+        """Column indices into a 3-per-sensor feature vector for ``names`` (default: all)."""
+        idx = [self.index(n) for n in (names or self.names)]
+        return np.array([3 * i + k for i in idx for k in range(3)], dtype=np.int64)
+
+    def to_json(self) -> dict[str, object]:
+        return {"name": self.name, "sensors": [asdict(s) for s in self.sensors]}
+
+    @classmethod
+    def from_json(cls, data: dict[str, object]) -> SensorLayout:
+        try:
+            sensors = tuple(SensorSpec(**{**s, "face": tuple(s["face"])})  # type: ignore[arg-type]
+                            for s in data["sensors"])  # type: ignore[union-attr]
+            return cls(str(data["name"]), sensors)
+        except (KeyError, TypeError) as err:
+            raise errors.ModelError(f"bad sensor layout: {err}") from err
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), sort_keys=True)
+
+
+def _limb(side: str, slot: int, upper: str, lower: str, end: str, remote_name: str,
+          nunchuk_name: str, face: tuple[float, float, float]) -> tuple[SensorSpec, SensorSpec]:
+    suffix = side.upper()
+    return (
+        SensorSpec(remote_name, "remote", slot, f"{lower}_{suffix}", f"{end}_{suffix}",
+                   fraction=0.6, face=face),
+        SensorSpec(nunchuk_name, "nunchuk", slot, f"{upper}_{suffix}", f"{lower}_{suffix}",
+                   fraction=0.5, face=face),
+    )
+
+
+#: The paper's layout (figure 2): a Wii Remote on each forearm and shin, its Nunchuk on the cable
+#: on the upper arm or thigh. Arms face up in the rest pose (back of the forearm), legs face
+#: forward (+Z, the skeleton's facing direction at rest).
+DEFAULT_LAYOUT = SensorLayout("xie2008-8", (
+    *_limb("l", 0, "UpperArm", "LowerArm", "Hand", "forearm_l", "upperarm_l", (0.0, 1.0, 0.0)),
+    *_limb("r", 1, "UpperArm", "LowerArm", "Hand", "forearm_r", "upperarm_r", (0.0, 1.0, 0.0)),
+    *_limb("l", 2, "UpperLeg", "LowerLeg", "Foot", "shin_l", "thigh_l", (0.0, 0.0, 1.0)),
+    *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, 1.0)),
+))

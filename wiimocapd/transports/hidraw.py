@@ -1,0 +1,177 @@
+"""Real controllers through cython-hidapi's ``hidraw`` backend (the only module that imports it).
+
+PROTOCOL.md section 0.1: the PyPI ``hidapi`` wheel's ``hid`` module is the libusb backend, which
+cannot see Bluetooth devices; the hidraw backend ships as a second module, ``hidraw``. We fall back
+to ``hid`` only when ``hidraw`` is missing (a source build with HIDAPI_WITH_HIDRAW=1).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import structlog
+
+from ..errors import TransportError
+from .base import (
+    BUS_BLUETOOTH,
+    VENDOR_NINTENDO,
+    WIIMOTE_PRODUCTS,
+    DeviceInfo,
+    TimedReport,
+)
+
+MAX_INPUT_LEN = 22  # report id + the longest input payload (21 bytes) [XE rdesc]
+log = structlog.get_logger("wiimocapd.hidraw")
+
+
+def load_backend() -> ModuleType:
+    """Import the Bluetooth-capable hidapi backend, or raise TransportError with a hint."""
+    try:
+        import hidraw  # type: ignore[import-not-found]
+
+        return hidraw
+    except ImportError:
+        pass
+    try:
+        import hid  # type: ignore[import-not-found]
+    except ImportError as err:
+        raise TransportError("hidapi is not installed: pip install hidapi") from err
+    log.warning("hidraw_backend_missing",
+                hint="the 'hid' module may be the libusb backend, which cannot see Bluetooth")
+    return hid
+
+
+def is_wii_remote(product_id: int, name: str) -> bool:
+    """A Wii Remote or Wii Remote Plus, not the Wii U Pro Controller that shares PID 0x0330."""
+    if product_id not in WIIMOTE_PRODUCTS:
+        return False
+    return not name.rstrip().endswith("-UC")
+
+
+def kernel_driver(path: str) -> str | None:
+    """Name of the kernel HID driver bound to a ``/dev/hidrawN`` node, if it can be read."""
+    node = Path(path).name
+    link = Path("/sys/class/hidraw") / node / "device" / "driver"
+    try:
+        return Path(os.readlink(link)).name
+    except OSError:
+        return None
+
+
+def warn_if_kernel_driver(path: str) -> bool:
+    """Warn when hid-wiimote is bound: it re-sends its own reporting mode after every status
+    report and polls MotionPlus, fighting us (PROTOCOL.md section 2.2)."""
+    driver = kernel_driver(path)
+    if driver == "wiimote":
+        log.warning("hid_wiimote_bound", path=path,
+                    hint="blacklist hid_wiimote (systemd/wiimocapd-modprobe.conf) or unbind it: "
+                         "echo <dev> > /sys/bus/hid/drivers/wiimote/unbind")
+        return True
+    return False
+
+
+def enumerate_wiimotes(backend: ModuleType | None = None) -> list[DeviceInfo]:
+    """All Wii Remotes hidapi can see right now."""
+    backend = backend or load_backend()
+    found = []
+    for d in backend.enumerate(VENDOR_NINTENDO, 0):
+        name = d.get("product_string") or ""
+        pid = int(d.get("product_id", 0))
+        if not is_wii_remote(pid, name):
+            continue
+        path = d.get("path", b"")
+        path = path.decode(errors="replace") if isinstance(path, bytes) else str(path)
+        found.append(DeviceInfo(name=name or "Nintendo RVL-CNT-01", vendor_id=VENDOR_NINTENDO,
+                                product_id=pid, bus=int(d.get("bus_type", BUS_BLUETOOTH) or 0),
+                                serial=(d.get("serial_number") or "").upper(), path=path))
+    return found
+
+
+class HidrawTransport:
+    """One open controller. Reads block in hidapi with a timeout (GIL released); writes are
+    serialised by a lock because hidapi allows only one writer beside the reader [HA #532]."""
+
+    def __init__(self, info: DeviceInfo, backend: ModuleType | None = None) -> None:
+        self.info = info
+        self._backend = backend or load_backend()
+        self._lock = threading.Lock()
+        self._dev: Any = self._backend.device()
+        warn_if_kernel_driver(info.path)
+        try:
+            self._dev.open_path(info.path.encode())
+        except PermissionError as err:
+            raise TransportError(f"{info.path}: permission denied (install the udev rule "
+                                 f"systemd/70-wiimocapd.rules and join its group)") from err
+        except (OSError, RuntimeError) as err:
+            raise TransportError(f"{info.path}: open failed: {err}") from err
+
+    def read(self, timeout_s: float) -> TimedReport | None:
+        # timeout_ms=0 would call the blocking hid_read: always pass >= 1 ms
+        timeout_ms = max(1, int(round(timeout_s * 1000)))
+        try:
+            data = self._dev.read(MAX_INPUT_LEN, timeout_ms)
+        except (OSError, ValueError) as err:
+            raise TransportError(f"{self.info.path}: read failed: {err}") from err
+        t = time.monotonic()
+        if not data:
+            return None
+        return TimedReport(t, bytes(data))
+
+    def write(self, data: bytes) -> None:
+        with self._lock:
+            try:
+                n = self._dev.write(bytes(data))
+            except (OSError, ValueError) as err:
+                raise TransportError(f"{self.info.path}: write failed: {err}") from err
+        if n < 0:  # cython-hidapi returns -1 instead of raising [CH]
+            raise TransportError(f"{self.info.path}: write failed (-1)")
+
+    def close(self) -> None:
+        with self._lock:
+            try:
+                self._dev.close()
+            except Exception:
+                pass
+
+
+class HidrawScanner:
+    """Finds controllers and hands out openers that follow one controller across reconnects.
+
+    A controller is identified by its serial (Bluetooth address): the hidraw path changes on
+    every reconnect (PROTOCOL.md section 2.5). Slots configured without an address take the
+    first controller nobody else has claimed.
+    """
+
+    def __init__(self, backend: ModuleType | None = None,
+                 enumerate_fn: Callable[[], list[DeviceInfo]] | None = None) -> None:
+        self._backend = backend
+        self._enumerate = enumerate_fn or (lambda: enumerate_wiimotes(self._backend))
+        self.claimed: dict[int, str] = {}
+        self._lock = threading.Lock()
+
+    def opener(self, slot: int, address: str | None = None) -> Callable[[], HidrawTransport]:
+        """An opener for ``slot``: reopens the same controller after the first connect."""
+        want = address.upper() if address else None
+
+        def open_slot() -> HidrawTransport:
+            with self._lock:
+                serial = want or self.claimed.get(slot)
+                others = {s for k, s in self.claimed.items() if k != slot}
+                for info in self._enumerate():
+                    if serial is not None and info.serial != serial:
+                        continue
+                    if serial is None and info.serial in others:
+                        continue
+                    transport = HidrawTransport(info, self._backend)
+                    self.claimed[slot] = info.serial
+                    return transport
+            raise TransportError(f"slot {slot}: no controller"
+                                 + (f" with address {serial}" if serial else ""))
+
+        return open_slot

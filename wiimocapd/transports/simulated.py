@@ -1,0 +1,801 @@
+"""A simulated Wii Remote + Nunchuk that answers output reports the way the hardware does.
+
+This is an independent implementation of the *device* side of PROTOCOL.md §1 (it must not share
+code with ``wiimocapd.wiimote``, the host side, so that each tests the other). It encodes input
+reports, decodes output reports, keeps an EEPROM and the I²C register files of the extension,
+MotionPlus and IR camera, and streams data reports from a pluggable acceleration source. Time comes
+from an injected Clock: with a VirtualClock a whole session runs instantly and deterministically.
+
+Modelling choices where the sources are silent are marked **[model]** in the comments.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import random
+import threading
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from wiimocapd.errors import TransportError
+from wiimocapd.transports.base import (
+    PRODUCT_RVL_CNT_01,
+    PRODUCT_RVL_CNT_01_TR,
+    BUS_BLUETOOTH,
+    VENDOR_NINTENDO,
+    Clock,
+    DeviceInfo,
+    TimedReport,
+    VirtualClock,
+)
+
+#: ``accel_source(t) -> (wiimote_g, nunchuk_g or None)``: specific force in g, each in the
+#: device's own axes, at device time ``t`` (seconds on the simulator's clock). Any 3-sequence or
+#: array works; a Nunchuk that gets None reads 1 g along +z (lying flat, at rest).
+AccelSource = Callable[[float], tuple[Any, Any]]
+
+# --- protocol constants (PROTOCOL.md §1.3, §1.4) -------------------------------------------------
+
+#: Output report payload lengths after the id [XE rdesc.dump], PROTOCOL §1.1.
+OUTPUT_PAYLOAD_LEN = {
+    0x10: 1, 0x11: 1, 0x12: 2, 0x13: 1, 0x14: 1, 0x15: 1,
+    0x16: 21, 0x17: 6, 0x18: 21, 0x19: 1, 0x1A: 1,
+}  # fmt: skip
+
+#: Data reporting modes the model streams (0x12 MODE byte), PROTOCOL §1.4.
+DATA_MODES = frozenset({0x30, 0x31, 0x32, 0x33, 0x34, 0x35, 0x36, 0x37, 0x3D, 0x3E, 0x3F})
+
+ERR_OK, ERR_BUSY, ERR_INVALID_SPACE, ERR_NACK, ERR_INVALID_ADDRESS = 0, 4, 6, 7, 8  # [DK]
+
+EEPROM_SIZE = 0x1700  # readable user EEPROM [DK EEPROM_FREE_SIZE; XE: read error from 0x1700]
+
+SLAVE_EEPROM, SLAVE_EXTENSION, SLAVE_MOTIONPLUS, SLAVE_CAMERA = 0x50, 0x52, 0x53, 0x58  # [DW]
+
+NUNCHUK_ID = bytes.fromhex("0000a4200000")  # at 0xA400FA once initialised [K, WU]
+MOTIONPLUS_INACTIVE_ID = bytes.fromhex("0000a6200005")  # at 0xA600FA [K wiimote_cmd_read_mp]
+
+#: First 0x2A bytes of a genuine Wii Remote's EEPROM: IR calibration at 0x00 (+ copy at 0x0B) and
+#: accelerometer calibration at 0x16 (+ backup at 0x20). Source: xwiimote doc/eeprom.dump @4df713d
+#: (/work/shared/wiimote/xwiimote_eeprom.dump), MIT licence (xwiimote_LICENSE.txt). The rest of
+#: the dump up to 0x16FF is zero apart from a few bytes near 0x16D0 that nothing documents.
+XWIIMOTE_EEPROM_HEAD = bytes.fromhex(
+    "88858b8b8a973f308c39cd"  # 0x00 IR block (checksum valid, PROTOCOL §1.6)
+    "88858b8b8a973f308c39cd"  # 0x0B IR copy
+    "848286309f9d9f02402e"  # 0x16 accel: zero (531,520,536), 1 g (636,628,638)
+    "848286309f9d9f02402e"  # 0x20 accel backup
+)
+
+ACCEL_ZERO_DEFAULT = (531, 520, 536)  # xwiimote dump, used when no EEPROM block is valid
+ACCEL_ONE_G_DEFAULT = (636, 628, 638)
+
+#: **[model]** A plausible Nunchuk: zero ≈ 512 + small offsets, 1 g ≈ +204 counts (10-bit).
+NUNCHUK_ZERO_RAW = (514, 509, 517)
+NUNCHUK_ONE_G_RAW = (718, 713, 721)
+NUNCHUK_STICK_CAL = (0xE4, 0x1C, 0x81, 0xE2, 0x1E, 0x7F)  # SXmax SXmin SXc SYmax SYmin SYc
+
+_IR_FILL = 0xFF  # IR camera off: its bytes read 0xFF [model, like "ext bytes 0xFF" in §1.4]
+_MIN_GAP_S = 1e-4  # reports leave one at a time over the link: keep arrivals ordered and distinct
+_REPLY_DELAY_S = 0.001  # **[model]** device-side time to answer 0x15 / ack a report
+_WRITE_DELAY_S = 0.002  # **[model]** an I²C/EEPROM write before its 0x22
+
+
+def accel_calibration_block(
+    zero_raw: Sequence[int], one_g_raw: Sequence[int], vm: int = 0x40
+) -> bytes:
+    """10-byte EEPROM accel block ``X0 Y0 Z0 L0 X1 Y1 Z1 L1 VM CK`` (PROTOCOL §1.6)."""
+    out = bytearray()
+    for point in (zero_raw, one_g_raw):
+        x, y, z = (int(v) for v in point)
+        out += bytes((x >> 2, y >> 2, z >> 2, ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)))
+    out.append(vm & 0xFF)
+    out.append((sum(out) + 0x55) & 0xFF)  # CK = (sum 0..8 + 0x55) & 0xFF [WB, DW]
+    return bytes(out)
+
+
+def nunchuk_calibration_block(
+    zero_raw: Sequence[int] = NUNCHUK_ZERO_RAW,
+    one_g_raw: Sequence[int] = NUNCHUK_ONE_G_RAW,
+    stick: Sequence[int] = NUNCHUK_STICK_CAL,
+) -> bytes:
+    """16-byte Nunchuk block at 0xA40020 with CK1/CK2 (PROTOCOL §1.7)."""
+    out = bytearray(accel_calibration_block(zero_raw, one_g_raw)[:8])
+    out += bytes(int(v) & 0xFF for v in stick)
+    ck1 = (sum(out) + 0x55) & 0xFF  # CK1 = sum(0..13) + 0x55, CK2 = CK1 + 0x55 [DC]
+    out += bytes((ck1, (ck1 + 0x55) & 0xFF))
+    return bytes(out)
+
+
+def default_eeprom() -> bytearray:
+    """A 0x1700-byte EEPROM starting with the genuine xwiimote calibration blocks."""
+    eeprom = bytearray(EEPROM_SIZE)
+    eeprom[: len(XWIIMOTE_EEPROM_HEAD)] = XWIIMOTE_EEPROM_HEAD
+    return eeprom
+
+
+def _decode_points(block: bytes) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """Zero and 1 g raw points of an accel calibration block (first 8 bytes)."""
+    points = []
+    for off in (0, 4):
+        lsb = block[off + 3]
+        points.append(
+            (
+                (block[off] << 2) | ((lsb >> 4) & 3),
+                (block[off + 1] << 2) | ((lsb >> 2) & 3),
+                (block[off + 2] << 2) | (lsb & 3),
+            )
+        )
+    return points[0], points[1]
+
+
+def _sensor_calibration(eeprom: bytes) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """What the physical accelerometer really does: the first valid EEPROM block, as Nintendo's
+    library picks it (PROTOCOL §1.6); so a corrupted primary block still leaves a true backup."""
+    for off in (0x16, 0x20):
+        block = bytes(eeprom[off : off + 10])
+        if len(block) == 10 and (sum(block[:9]) + 0x55) & 0xFF == block[9]:
+            zero, one = _decode_points(block)
+            if all(o != z for o, z in zip(one, zero)):
+                return zero, one
+    return ACCEL_ZERO_DEFAULT, ACCEL_ONE_G_DEFAULT
+
+
+def default_accel_source(t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Both devices lying flat at rest: +1 g along z."""
+    return (0.0, 0.0, 1.0), (0.0, 0.0, 1.0)
+
+
+@dataclass
+class _ReadJob:
+    """The one memory read being answered (the Wii Remote runs one at a time [DK])."""
+
+    space: int  # F & 0x0C
+    addr: int  # 24-bit address as sent (A2 A1 A0), advanced by 16 per chunk
+    remaining: int
+    next_t: float  # device time of the next 0x21
+
+
+class SimulatedWiimote:
+    """Behaves like a Wii Remote (+ Nunchuk) on hidraw: 0x15 → 0x20, 0x17 → 0x21, 0x12 → stream.
+
+    All parameters except ``accel_source`` are keyword-only.
+
+    Parameters
+    ----------
+    accel_source : AccelSource, optional
+        ``t -> (wiimote_g, nunchuk_g | None)`` in g, device axes; default: at rest, +1 g on z.
+    clock : Clock, optional
+        Time source. Default: a fresh VirtualClock (instant, deterministic). With a VirtualClock
+        ``read`` advances the clock; with MonotonicClock it really waits.
+    index, serial, plus : identity. ``path`` is ``sim://<index>``; serial defaults to
+        ``00:1F:32:00:00:<index>``; ``plus=True`` makes an RVL-CNT-01-TR (PID 0x0330).
+    nunchuk : bool
+        A Nunchuk is plugged in at power-up.
+    motionplus : bool, optional
+        A MotionPlus answers (inactive) at 0xA6; default: ``plus`` (the -TR has it built in).
+    eeprom : bytes, optional
+        EEPROM content (padded/truncated to 0x1700). Default: the genuine xwiimote blocks.
+    nunchuk_calibration : bytes, optional
+        The 16 bytes at 0xA40020. Default: ``nunchuk_calibration_block()``. The sensor itself
+        always follows ``nunchuk_zero_raw`` / ``nunchuk_one_g_raw``.
+    rate_hz : float
+        Data report rate in continuous mode (about 100 Hz on PCs without sniff mode, §0.5).
+    latency_s, jitter_s : float
+        Mean one-way delay and its Gaussian std (arrival-time jitter).
+    loss : float
+        Probability that a data report (0x30..0x3f) is lost.
+    burst_rate_hz, burst_ms : float
+        Mean rate of link stalls (Poisson) and their length; reports due during a stall arrive
+        together at its end (Bluetooth retransmission, §2.6).
+    spike_rate : float
+        Probability per data report that one accel axis reads garbage (0 or 1023).
+    reply_loss : float
+        Probability that a 0x21 read reply never arrives (tests host retries).
+    noise_raw : float
+        Gaussian noise std of each accel axis in raw counts.
+    battery_raw : int
+        Status byte VV (0..255).
+    read_latency_s, read_chunk_s : float
+        Time to the first 0x21 chunk and between chunks; data reports pause meanwhile.
+    status_stops_reporting : bool
+        Also stop data reporting after a *requested* 0x20 (the kernel's assumption, §7); by default
+        only unsolicited (hot-plug) status reports stop it.
+    random_state : int or random.Random, optional
+        Seed for every random fault; the same seed gives the same session.
+    """
+
+    def __init__(
+        self,
+        accel_source: AccelSource | None = None,
+        *,
+        clock: Clock | None = None,
+        index: int = 0,
+        serial: str | None = None,
+        plus: bool = False,
+        nunchuk: bool = True,
+        motionplus: bool | None = None,
+        eeprom: bytes | None = None,
+        nunchuk_calibration: bytes | None = None,
+        nunchuk_zero_raw: Sequence[int] = NUNCHUK_ZERO_RAW,
+        nunchuk_one_g_raw: Sequence[int] = NUNCHUK_ONE_G_RAW,
+        rate_hz: float = 100.0,
+        latency_s: float = 0.004,
+        jitter_s: float = 0.0,
+        loss: float = 0.0,
+        burst_rate_hz: float = 0.0,
+        burst_ms: float = 40.0,
+        spike_rate: float = 0.0,
+        reply_loss: float = 0.0,
+        noise_raw: float = 0.0,
+        battery_raw: int = 0xC8,
+        read_latency_s: float = 0.003,
+        read_chunk_s: float = 0.0015,
+        status_stops_reporting: bool = False,
+        random_state: int | random.Random | None = 0,
+    ) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        for name, p in (("loss", loss), ("spike_rate", spike_rate), ("reply_loss", reply_loss)):
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
+        self.accel_source: AccelSource = accel_source or default_accel_source
+        self.clock: Clock = clock if clock is not None else VirtualClock()
+        self.info = DeviceInfo(
+            name="Nintendo RVL-CNT-01-TR" if plus else "Nintendo RVL-CNT-01",
+            vendor_id=VENDOR_NINTENDO,
+            product_id=PRODUCT_RVL_CNT_01_TR if plus else PRODUCT_RVL_CNT_01,
+            bus=BUS_BLUETOOTH,
+            serial=serial if serial is not None else f"00:1F:32:00:00:{index & 0xFF:02X}",
+            path=f"sim://{index}",
+        )
+        self.motionplus = plus if motionplus is None else motionplus
+        self.rate_hz = float(rate_hz)
+        self.latency_s, self.jitter_s = float(latency_s), float(jitter_s)
+        self.loss, self.spike_rate, self.reply_loss = float(loss), float(spike_rate), reply_loss
+        self.burst_rate_hz, self.burst_ms = float(burst_rate_hz), float(burst_ms)
+        self.noise_raw = float(noise_raw)
+        self.battery_raw = int(battery_raw) & 0xFF
+        self.battery_low = False
+        self.read_latency_s, self.read_chunk_s = float(read_latency_s), float(read_chunk_s)
+        self.status_stops_reporting = status_stops_reporting
+        self._rng = (
+            random_state if isinstance(random_state, random.Random) else random.Random(random_state)
+        )
+
+        # "physical" inputs the tests may change at any time
+        self.buttons = 0  # core buttons, (B0 << 8) | B1 bit layout of PROTOCOL §1.4
+        self.nunchuk_buttons = 0  # 0x01 = Z pressed, 0x02 = C pressed
+        self.stick_raw = (0x80, 0x80)
+        self.written: list[bytes] = []
+
+        self.eeprom = default_eeprom() if eeprom is None else bytearray(eeprom[:EEPROM_SIZE])
+        self.eeprom.extend(bytes(EEPROM_SIZE - len(self.eeprom)))
+        zero, one = _sensor_calibration(self.eeprom)
+        self._wm_zero = tuple(float(v) for v in zero)
+        self._wm_scale = tuple(float(o - z) for o, z in zip(one, zero))
+        self._nc_zero = tuple(float(v) for v in nunchuk_zero_raw)
+        self._nc_scale = tuple(float(o - z) for o, z in zip(nunchuk_one_g_raw, nunchuk_zero_raw))
+        self._nunchuk_cal = (
+            nunchuk_calibration_block(nunchuk_zero_raw, nunchuk_one_g_raw)
+            if nunchuk_calibration is None
+            else bytes(nunchuk_calibration)
+        )
+        self.extension_plugged = bool(nunchuk)
+        self._lock = threading.RLock()
+        self._period_s = 1.0 / self.rate_hz
+        self._connected = True
+        self._closed = False
+        self._power_up(self.clock.now())
+
+    # --- state --------------------------------------------------------------------------------
+
+    def _power_up(self, now: float) -> None:
+        """Power-up state (PROTOCOL §2.5): mode 0x30 non-continuous, no LEDs, ext uninitialised."""
+        self.mode = 0x30
+        self.continuous = False
+        self.leds = 0x00  # blinking until the first 0x11; reported as no LED set [model]
+        self.rumble = False
+        self.ir_enabled = False
+        self.speaker_enabled = False
+        self.speaker_muted = False
+        self.reporting = True  # data reports allowed (cleared by hot-plug, set again by 0x12)
+        self._ext_stage = 0  # 1 after 0x55 → 0xA400F0, 2 (initialised) after 0x00 → 0xA400FB
+        self._ext_regs = self._fresh_ext_regs()
+        self._mp_regs = bytearray(256)
+        self._mp_regs[0xFA:0x100] = MOTIONPLUS_INACTIVE_ID
+        self._cam_regs = bytearray(256)
+        self._read: _ReadJob | None = None
+        self._tasks: list[tuple[float, int, bytes]] = []  # (device time, seq, report) heap
+        self._seq = 0
+        self._out: deque[TimedReport] = deque()  # in arrival order
+        self._last_arrival = now
+        # non-continuous 0x30 at power-up: nothing is sent until a button changes
+        self._last_payload: bytes | None = bytes((0x30, *self._buttons_bytes()))
+        # free-running sample grid with a random phase; reports are taken at grid points
+        self._grid_t0 = now + self._rng.random() * self._period_s
+        self._next_sample_t = self._grid_t0
+        self._stall_start = self._stall_end = math.inf
+        if self.burst_rate_hz > 0:
+            self._stall_end = now
+            self._stall_start = now  # replaced by the first draw in _arrival
+            self._draw_stall()
+
+    def _fresh_ext_regs(self) -> bytearray:
+        """Nunchuk registers: data 0x00..0x05 (live), calibration 0x20 (+ copy 0x30), ID 0xFA."""
+        regs = bytearray(256)
+        regs[0x20:0x30] = self._nunchuk_cal[:16].ljust(16, b"\x00")
+        regs[0x30:0x40] = regs[0x20:0x30]
+        regs[0xFA:0x100] = NUNCHUK_ID
+        return regs
+
+    @property
+    def extension_initialised(self) -> bool:
+        """True once the host ran the unencrypted init (0x55 → F0, 0x00 → FB; PROTOCOL §1.7)."""
+        return self.extension_plugged and self._ext_stage == 2
+
+    @property
+    def connected(self) -> bool:
+        """False between ``disconnect()`` and ``reconnect()``."""
+        return self._connected
+
+    # --- fault injection and hot-plug ----------------------------------------------------------
+
+    def plug_extension(self) -> None:
+        """Plug a Nunchuk in: unsolicited 0x20 (ext flag set), data reporting stops (§0.4, §1.9)."""
+        with self._lock:
+            self._check_usable()
+            now = self.clock.now()
+            self._advance(now)
+            if self.extension_plugged:
+                return
+            self.extension_plugged = True
+            self._hotplug(now)
+
+    def unplug_extension(self) -> None:
+        """Pull the Nunchuk out: unsolicited 0x20 (ext flag clear), data reporting stops."""
+        with self._lock:
+            self._check_usable()
+            now = self.clock.now()
+            self._advance(now)
+            if not self.extension_plugged:
+                return
+            self.extension_plugged = False
+            self._hotplug(now)
+
+    def _hotplug(self, now: float) -> None:
+        """Common part of (un)plug: ext back to uninitialised, reporting off, status queued."""
+        self._ext_stage = 0
+        self._ext_regs = self._fresh_ext_regs()
+        self.reporting = False  # "data reporting is disabled and needs to be reset" [XP, DC]
+        self._schedule(now + _REPLY_DELAY_S, self._status_report())
+
+    def disconnect(self) -> None:
+        """Link lost: queued reports vanish; reads/writes raise TransportError until reconnect."""
+        with self._lock:
+            self._connected = False
+            self._out.clear()
+            self._tasks.clear()
+            self._read = None
+
+    def reconnect(self) -> None:
+        """The remote comes back in its power-up state, same serial/address (PROTOCOL §2.5)."""
+        with self._lock:
+            if self._closed:
+                raise TransportError(f"{self.info.path}: transport is closed")
+            self._connected = True
+            self._power_up(self.clock.now())
+
+    # --- Transport ---------------------------------------------------------------------------
+
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise TransportError(f"{self.info.path}: transport is closed")
+        if not self._connected:
+            raise TransportError(f"{self.info.path}: device disconnected")
+
+    def close(self) -> None:
+        """Close the handle; later reads/writes raise TransportError."""
+        with self._lock:
+            self._closed = True
+
+    def read(self, timeout_s: float) -> TimedReport | None:
+        """Next input report by arrival time, waiting on the clock at most ``timeout_s``."""
+        clock = self.clock
+        virtual = callable(getattr(clock, "advance_to", None))
+        # a real clock sleeps in short slices so writes from another thread are answered promptly
+        max_slice_s = math.inf if virtual else 0.002
+        floor = clock.now()
+        deadline = floor + max(0.0, float(timeout_s))
+        while True:
+            now = max(clock.now(), floor)
+            with self._lock:
+                self._check_usable()
+                self._advance(now)
+                if self._out and self._out[0].t <= now:
+                    return self._out.popleft()
+                if now >= deadline:
+                    return None
+                target = min(self._next_event_time(), deadline, now + max_slice_s)
+            if virtual:
+                clock.advance_to(target)  # type: ignore[attr-defined]
+            else:
+                clock.sleep(target - clock.now())
+            floor = target
+
+    def write(self, data: bytes) -> None:
+        """Receive one output report ``[report_id, payload...]`` and react as the hardware does."""
+        data = bytes(data)
+        with self._lock:
+            self._check_usable()
+            self.written.append(data)
+            now = self.clock.now()
+            self._advance(now)  # reports due before this write reflect the old state
+            self._handle_output(data, now)
+
+    # --- scheduling --------------------------------------------------------------------------
+
+    def _next_event_time(self) -> float:
+        """Earliest time at which something can arrive or happen on the device."""
+        t = self._out[0].t if self._out else math.inf
+        if self._tasks and self._tasks[0][0] < t:
+            t = self._tasks[0][0]
+        if self._read is not None and self._read.next_t < t:
+            t = self._read.next_t
+        if self.reporting and self._next_sample_t < t:
+            t = self._next_sample_t
+        return t
+
+    def _schedule(self, t_dev: float, report: bytes) -> None:
+        """Send ``report`` at device time ``t_dev`` (replies, status)."""
+        self._seq += 1
+        heapq.heappush(self._tasks, (t_dev, self._seq, report))
+
+    def _advance(self, t: float) -> None:
+        """Run the device up to time ``t``: replies, read chunks and data samples, in time order."""
+        while True:
+            t_task = self._tasks[0][0] if self._tasks else math.inf
+            t_read = self._read.next_t if self._read is not None else math.inf
+            if self.reporting:
+                t_sample = self._next_sample_t
+            else:
+                t_sample = math.inf
+                self._next_sample_t = self._grid_after(t)  # grid keeps running while idle
+            t_next = min(t_task, t_read, t_sample)
+            if t_next > t:
+                return
+            if t_task == t_next:
+                t_dev, _seq, report = heapq.heappop(self._tasks)
+                self._send(t_dev, report)
+            elif t_read == t_next:
+                self._read_chunk(t_read)
+            else:
+                self._next_sample_t = t_sample + self._period_s
+                self._sample(t_sample)
+
+    def _grid_after(self, t: float) -> float:
+        """First sample-grid time strictly after ``t``."""
+        k = math.floor((t - self._grid_t0) / self._period_s) + 1
+        return self._grid_t0 + max(k, 0) * self._period_s
+
+    def _draw_stall(self) -> None:
+        """Next link stall after the current one (Poisson arrivals, fixed length)."""
+        self._stall_start = self._stall_end + self._rng.expovariate(self.burst_rate_hz)
+        self._stall_end = self._stall_start + self.burst_ms / 1000.0
+
+    def _send(self, t_dev: float, report: bytes) -> None:
+        """Put a report on the link: latency, jitter, stalls; arrivals stay in order."""
+        arrival = t_dev + self.latency_s
+        if self.jitter_s > 0:
+            arrival = max(t_dev, arrival + self._rng.gauss(0.0, self.jitter_s))
+        if self.burst_rate_hz > 0:
+            while arrival >= self._stall_end:
+                self._draw_stall()
+            if arrival >= self._stall_start:
+                arrival = self._stall_end  # held back, then delivered in a burst
+        arrival = max(arrival, self._last_arrival + _MIN_GAP_S)
+        self._last_arrival = arrival
+        self._out.append(TimedReport(arrival, report))
+
+    # --- output reports (PROTOCOL §1.2, §1.3) --------------------------------------------------
+
+    def _handle_output(self, data: bytes, now: float) -> None:
+        """Decode one output report. Unknown ids and too-short reports are ignored **[model]**;
+        longer ones are accepted with the padding ignored (Windows stacks send 22-byte buffers to
+        real remotes, PROTOCOL §1.10 "padding")."""
+        if not data:
+            return
+        rid = data[0]
+        need = OUTPUT_PAYLOAD_LEN.get(rid)
+        if need is None or len(data) - 1 < need:
+            return
+        p = data[1 : 1 + need]
+        self.rumble = bool(p[0] & 0x01)  # every output report carries the rumble bit (§1.2)
+        ack = bool(p[0] & 0x02)
+        if rid == 0x10:
+            return  # rumble only; never acknowledged [DC HandleReportRumble comment]
+        if rid == 0x11:
+            self.leds = p[0] & 0xF0
+        elif rid == 0x12:
+            self._set_mode(p[0], p[1], now)
+        elif rid in (0x13, 0x1A):
+            self.ir_enabled = bool(p[0] & 0x04)
+        elif rid == 0x14:
+            self.speaker_enabled = bool(p[0] & 0x04)
+        elif rid == 0x19:
+            self.speaker_muted = bool(p[0] & 0x04)
+        elif rid == 0x18:
+            return  # speaker data: accepted, not played, no ack
+        elif rid == 0x15:
+            self._schedule(now + _REPLY_DELAY_S, self._status_report())
+            if self.status_stops_reporting:
+                self.reporting = False  # the kernel's view: every 0x20 resets the DRM [K]
+            return  # answered by 0x20 only
+        elif rid == 0x16:
+            self._write_memory(p, now)
+            return  # always answered by 0x22 (or ignored), never a second ack
+        elif rid == 0x17:
+            self._start_read(p, now)
+            return  # answered by 0x21 only
+        if ack:
+            self._schedule(now + _REPLY_DELAY_S, self._ack(rid, ERR_OK))
+
+    def _set_mode(self, flags: int, mode: int, now: float) -> None:
+        """0x12: data reporting mode and continuous flag; also re-enables reporting (§1.9)."""
+        if mode not in DATA_MODES:
+            return  # **[model]** an invalid mode byte changes nothing
+        self.mode = mode
+        self.continuous = bool(flags & 0x04)
+        self.reporting = True
+        self._last_payload = None  # the first sample after a mode set is always sent
+        self._next_sample_t = self._grid_after(now)
+
+    def _buttons_bytes(self) -> tuple[int, int]:
+        """B0, B1 without the accel bits (mask ~0x6060, B0 bit 7 unused) [DW BUTTON_MASK]."""
+        return (self.buttons >> 8) & 0x1F, self.buttons & 0x9F
+
+    def _ack(self, rid: int, err: int) -> bytes:
+        """0x22 ``BB BB RR EE``."""
+        b0, b1 = self._buttons_bytes()
+        return bytes((0x22, b0, b1, rid, err))
+
+    def _status_report(self) -> bytes:
+        """0x20 ``BB BB LF 00 00 VV`` (LF: battery low, ext, speaker, IR, LEDs)."""
+        b0, b1 = self._buttons_bytes()
+        lf = (
+            (0x01 if self.battery_low else 0)
+            | (0x02 if self.extension_plugged else 0)
+            | (0x04 if self.speaker_enabled else 0)
+            | (0x08 if self.ir_enabled else 0)
+            | (self.leds & 0xF0)
+        )
+        return bytes((0x20, b0, b1, lf, 0x00, 0x00, self.battery_raw))
+
+    # --- memory (PROTOCOL §1.3 "Address detail") -----------------------------------------------
+
+    def _write_memory(self, p: bytes, now: float) -> None:
+        """0x16 ``F A2 A1 A0 SZ D×16`` → 0x22 with RR = 0x16."""
+        if self._read is not None:
+            self._schedule(now + _REPLY_DELAY_S, self._ack(0x16, ERR_BUSY))  # [DK] one op at a time
+            return
+        space, a2, addr16, size = p[0] & 0x0C, p[1], (p[2] << 8) | p[3], p[4]
+        if size == 0 or size > 16:
+            return  # "A real wiimote silently ignores such a request" [Dolphin WriteData]
+        payload = p[5 : 5 + size]
+        if space == 0x00:
+            err = ERR_INVALID_ADDRESS if addr16 + size > EEPROM_SIZE else ERR_OK
+            if err == ERR_OK:
+                self.eeprom[addr16 : addr16 + size] = payload
+        elif space in (0x04, 0x08):
+            err = self._i2c_write(a2 >> 1, p[3], payload)
+        else:
+            err = ERR_INVALID_SPACE
+        self._schedule(now + _WRITE_DELAY_S, self._ack(0x16, err))
+
+    def _i2c_write(self, slave: int, reg: int, payload: bytes) -> int:
+        """Write registers of one I²C slave (8-bit register, A1 ignored on the bus [Dolphin])."""
+        if slave == SLAVE_EXTENSION and self.extension_plugged:
+            for i, value in enumerate(payload):
+                self._ext_write((reg + i) & 0xFF, value)
+            return ERR_OK
+        if slave == SLAVE_MOTIONPLUS and self.motionplus:
+            # **[model]** stored but never activates (0xA600FE is not modelled; §0.6, §1.8)
+            for i, value in enumerate(payload):
+                self._mp_regs[(reg + i) & 0xFF] = value
+            return ERR_OK
+        if slave == SLAVE_CAMERA:
+            for i, value in enumerate(payload):
+                self._cam_regs[(reg + i) & 0xFF] = value
+            return ERR_OK
+        if slave == SLAVE_EEPROM:
+            return ERR_INVALID_ADDRESS  # EEPROM over I²C → error 8 [Dolphin]
+        return ERR_NACK  # no such slave (no extension, no MotionPlus) [DK]
+
+    def _ext_write(self, reg: int, value: int) -> None:
+        """Nunchuk register write, tracking the unencrypted init sequence (§1.7)."""
+        if reg == 0xF0:
+            if value == 0x55:
+                self._ext_stage = max(self._ext_stage, 1)
+            return
+        if reg == 0xFB:
+            if value == 0x00 and self._ext_stage >= 1:
+                self._ext_stage = 2
+            return
+        if 0x06 <= reg < 0xFA:  # data (live) and ID are read-only
+            self._ext_regs[reg] = value
+
+    def _start_read(self, p: bytes, now: float) -> None:
+        """0x17 ``F A2 A1 A0 S1 S0``: answered over the next milliseconds by 0x21 chunks."""
+        addr = (p[1] << 16) | (p[2] << 8) | p[3]
+        size = (p[4] << 8) | p[5]
+        if self._read is not None:
+            # [DK] busy = error 4. **[model]** sent as one 0x21 with SE = 0xF4 for the new address
+            # (Dolphin's emulator ignores the second read instead).
+            self._schedule(now + _REPLY_DELAY_S, self._read_reply(addr & 0xFFFF, 0xF0 | ERR_BUSY))
+            return
+        if size == 0:
+            return  # "A zero size request is just ignored, like on the real wiimote" [Dolphin]
+        self._read = _ReadJob(p[0] & 0x0C, addr, size, now + self.read_latency_s)
+
+    def _read_reply(self, addr16: int, se: int, data: bytes = b"") -> bytes:
+        """0x21 ``BB BB SE AH AL D×16`` (data zero-padded)."""
+        b0, b1 = self._buttons_bytes()
+        return bytes((0x21, b0, b1, se, addr16 >> 8, addr16 & 0xFF)) + data.ljust(16, b"\x00")
+
+    def _read_chunk(self, t_dev: float) -> None:
+        """Send the next ≤16-byte chunk of the active read, or its error."""
+        job = self._read
+        assert job is not None
+        n = min(16, job.remaining)
+        addr16 = job.addr & 0xFFFF
+        err, data = self._read_memory(job, n, t_dev)
+        if err != ERR_OK:
+            # on error a real remote sends size nibble 0xF and stops the read [Dolphin]
+            report = self._read_reply(addr16, 0xF0 | err)
+            self._read = None
+        else:
+            report = self._read_reply(addr16, ((n - 1) << 4), data)
+            job.addr += n
+            job.remaining -= n
+            job.next_t = t_dev + self.read_chunk_s
+            if job.remaining == 0:
+                self._read = None
+        if self.reply_loss > 0 and self._rng.random() < self.reply_loss:
+            return  # lost on the link: the host must time out and retry
+        self._send(t_dev, report)
+
+    def _read_memory(self, job: _ReadJob, n: int, t_dev: float) -> tuple[int, bytes]:
+        """``n`` bytes at the job's address, or an error code."""
+        if job.space == 0x00:
+            # the EEPROM repeats every 0x10000 [XE "Block 0x0000 until 0x16ff is repeated"]
+            addr16 = job.addr & 0xFFFF
+            if addr16 + job.remaining > EEPROM_SIZE:
+                return ERR_INVALID_ADDRESS, b""  # whole request out of range → error 8 [Dolphin]
+            return ERR_OK, bytes(self.eeprom[addr16 : addr16 + n])
+        if job.space not in (0x04, 0x08):
+            return ERR_INVALID_SPACE, b""
+        slave, reg = (job.addr >> 16) >> 1, job.addr & 0xFF
+        if slave == SLAVE_EXTENSION and self.extension_plugged:
+            if self._ext_stage < 2:
+                return ERR_OK, b"\xff" * n  # not initialised: reads as 0xFF **[model]**
+            regs = self._ext_regs
+            regs[0:6] = self._nunchuk_bytes(t_dev)
+        elif slave == SLAVE_MOTIONPLUS and self.motionplus:
+            regs = self._mp_regs
+        elif slave == SLAVE_CAMERA:
+            regs = self._cam_regs
+        elif slave == SLAVE_EEPROM:
+            return ERR_INVALID_ADDRESS, b""
+        else:
+            return ERR_NACK, b""
+        return ERR_OK, bytes(regs[(reg + i) & 0xFF] for i in range(n))
+
+    # --- data reports (PROTOCOL §1.4, §1.5, §1.7) ----------------------------------------------
+
+    def _raw3(self, g: Any, zero: tuple[float, ...], scale: tuple[float, ...]) -> list[int]:
+        """g → raw 10-bit counts through a calibration, with noise, clipped to 0..1023."""
+        out = []
+        for i in range(3):
+            v = zero[i] + float(g[i]) * scale[i]
+            if self.noise_raw > 0:
+                v += self._rng.gauss(0.0, self.noise_raw)
+            r = int(math.floor(v + 0.5))
+            out.append(0 if r < 0 else 1023 if r > 1023 else r)
+        return out
+
+    def _spike(self, raw: list[int]) -> None:
+        """Garbage on one axis (a rare glitch the host must reject)."""
+        raw[self._rng.randrange(3)] = self._rng.choice((0, 1023))
+
+    def _nunchuk_bytes(self, t_dev: float) -> bytes:
+        """The Nunchuk's 6 data bytes at ``t_dev`` (normal mode) [K wiimod_nunchuk_in_ext]."""
+        nc_g = self.accel_source(t_dev)[1]
+        if nc_g is None:
+            nc_g = (0.0, 0.0, 1.0)
+        ax, ay, az = self._raw3(nc_g, self._nc_zero, self._nc_scale)
+        return self._pack_nunchuk(ax, ay, az)
+
+    def _pack_nunchuk(self, ax: int, ay: int, az: int) -> bytes:
+        """E0 E1 stick, E2..E4 accel bits 9..2, E5 = Z<1:0> Y<1:0> X<1:0> C Z (0 = pressed)."""
+        sx, sy = self.stick_raw
+        e5 = ((az & 3) << 6) | ((ay & 3) << 4) | ((ax & 3) << 2)
+        e5 |= 0 if self.nunchuk_buttons & 0x02 else 0x02  # C
+        e5 |= 0 if self.nunchuk_buttons & 0x01 else 0x01  # Z
+        return bytes((sx & 0xFF, sy & 0xFF, ax >> 2, ay >> 2, az >> 2, e5))
+
+    def _sample(self, t_dev: float) -> None:
+        """Take one data-report sample at grid time ``t_dev`` and send it if due."""
+        if self._read is not None:
+            return  # "Input reporting is disabled during those reads" [XP]
+        mode = self.mode
+        b0, b1 = self._buttons_bytes()
+        if mode == 0x30:
+            reports: tuple[bytes, ...] = (bytes((0x30, b0, b1)),)
+        else:
+            reports = self._build_data(mode, b0, b1, t_dev)
+        if not self.continuous:
+            # without the continuous flag reports come only when data changes (§1.3 0x12)
+            if reports[0] == self._last_payload:
+                return
+            self._last_payload = reports[0]
+        if self.loss > 0 and self._rng.random() < self.loss:
+            return
+        for report in reports:
+            self._send(t_dev, report)
+
+    def _build_data(self, mode: int, b0: int, b1: int, t_dev: float) -> tuple[bytes, ...]:
+        """Report bytes for one data mode other than 0x30 (layouts: PROTOCOL §1.4 table)."""
+        wm_g, nc_g = self.accel_source(t_dev)
+        n_ext = {0x32: 8, 0x34: 19, 0x35: 16, 0x36: 9, 0x37: 6, 0x3D: 21}.get(mode, 0)
+        nunchuk = n_ext > 0 and self.extension_initialised
+        spike_on = ""
+        if self.spike_rate > 0 and self._rng.random() < self.spike_rate:
+            spike_on = "nunchuk" if nunchuk and self._rng.random() < 0.5 else "wiimote"
+        raw = self._raw3(wm_g, self._wm_zero, self._wm_scale)
+        if spike_on == "wiimote":
+            self._spike(raw)
+        x, y, z = raw
+        if mode in (0x3E, 0x3F):
+            return self._interleaved(b0, b1, x, y, z)
+        # §1.5: x bits 1..0 in B0 bits 6..5; y bit 1 in B1 bit 5; z bit 1 in B1 bit 6
+        a0 = b0 | ((x & 3) << 5)
+        a1 = b1 | (((y >> 1) & 1) << 5) | (((z >> 1) & 1) << 6)
+        accel = bytes((a0, a1, x >> 2, y >> 2, z >> 2))
+        ext = b""
+        if nunchuk:
+            nraw = self._raw3(nc_g if nc_g is not None else (0.0, 0.0, 1.0), self._nc_zero,
+                              self._nc_scale)
+            if spike_on == "nunchuk":
+                self._spike(nraw)
+            # **[model]** bytes after the Nunchuk's 6 read as 0x00 (its registers 0x06..)
+            ext = self._pack_nunchuk(*nraw).ljust(n_ext, b"\x00")[:n_ext]
+        elif n_ext:
+            ext = b"\xff" * n_ext  # no extension, or not initialised (§1.4)
+        if mode == 0x31:
+            return (bytes((0x31,)) + accel,)
+        if mode == 0x32:
+            return (bytes((0x32, b0, b1)) + ext,)
+        if mode == 0x33:
+            return (bytes((0x33,)) + accel + bytes((_IR_FILL,)) * 12,)
+        if mode == 0x34:
+            return (bytes((0x34, b0, b1)) + ext,)
+        if mode == 0x35:
+            return (bytes((0x35,)) + accel + ext,)
+        if mode == 0x36:
+            return (bytes((0x36, b0, b1)) + bytes((_IR_FILL,)) * 10 + ext,)
+        if mode == 0x37:
+            return (bytes((0x37,)) + accel + bytes((_IR_FILL,)) * 10 + ext,)
+        return (bytes((0x3D,)) + ext,)  # 0x3d: E×21, no buttons
+
+    def _interleaved(self, b0: int, b1: int, x: int, y: int, z: int) -> tuple[bytes, ...]:
+        """0x3e + 0x3f pair: 8-bit X in 0x3e, Y in 0x3f, Z split over the spare button bits
+        (inverse of K handler_drm_SKAI1/2); IR bytes 0xFF."""
+        z8 = z >> 2
+        r1 = bytes(
+            (0x3E, b0 | (((z8 >> 4) & 3) << 5), b1 | (((z8 >> 6) & 3) << 5), x >> 2)
+        ) + bytes((_IR_FILL,)) * 18
+        r2 = bytes(
+            (0x3F, b0 | ((z8 & 3) << 5), b1 | (((z8 >> 2) & 3) << 5), y >> 2)
+        ) + bytes((_IR_FILL,)) * 18
+        return r1, r2
