@@ -199,7 +199,7 @@ def test_strict_errors_carry_file_and_line(mutate, fragment, line) -> None:
 
 def test_absurd_nesting_is_a_bvh_error() -> None:
     deep = "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n"
-    deep += "JOINT j\n{\nOFFSET 0 0 0\nCHANNELS 0\n" * 5000 + "}\n" * 5001
+    deep += "".join(f"JOINT j{i}\n{{\nOFFSET 0 0 0\nCHANNELS 0\n" for i in range(5000)) + "}\n" * 5001
     with pytest.raises(BVHError, match="nested too deeply"):
         parse_bvh(deep + "MOTION\nFrames: 1\nFrame Time: 1\n0\n")
 

@@ -99,14 +99,22 @@ class SensorTrack:
         return float(self.t_frames[-1] - self.t_frames[0])
 
     def acceleration_world(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Kinematic acceleration ``p''`` in m/s^2, shape (n_times, n_sensors, 3)."""
-        return np.asarray(self._acc(np.clip(t, self.t_frames[0], self.t_frames[-1])))
+        """Kinematic acceleration ``p''`` in m/s^2, shape (n_times, n_sensors, 3).
+
+        Outside the take the first or last pose is held still, so the acceleration is zero.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        acc = np.asarray(self._acc(np.clip(t, self.t_frames[0], self.t_frames[-1])))
+        outside = (t < self.t_frames[0]) | (t > self.t_frames[-1])
+        if outside.any():
+            acc[outside] = 0.0
+        return acc
 
     def specific_force_g(self, t: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """Specific force in each device's own axes, in g; shape (n_times, n_sensors, 3)."""
-        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)),
-                     self.t_frames[0], self.t_frames[-1])
-        f_world = (self.acceleration_world(tt) + STANDARD_GRAVITY * self.up) / STANDARD_GRAVITY
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        tt = np.clip(t, self.t_frames[0], self.t_frames[-1])
+        f_world = (self.acceleration_world(t) + STANDARD_GRAVITY * self.up) / STANDARD_GRAVITY
         out = np.empty_like(f_world)
         for k, slerp in enumerate(self._slerps):
             out[:, k] = slerp(tt).inv().apply(f_world[:, k])

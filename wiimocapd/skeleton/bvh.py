@@ -116,6 +116,7 @@ class _Tokens:
                 self.toks.append((t, first_line + i))
         self.pos = 0
         self.path = path
+        self.names: set[str] = set()
         self.end_line = first_line + max(len(lines) - 1, 0)
 
     def error(self, message: str, line: int | None = None) -> BVHError:
@@ -166,7 +167,7 @@ def _parse_joint(t: _Tokens, joints: list[BVHJoint], parent: int, kw_line: int) 
     if not name_toks:
         raise t.error("missing joint name", kw_line)
     name = " ".join(tok for tok, _ in name_toks)
-    if any(j.name == name for j in joints):
+    if name in t.names:
         raise t.error(f"duplicate joint name {name!r}", kw_line)
     if name.upper() in ("{", "}", "OFFSET", "CHANNELS", "JOINT", "END", "ROOT", "MOTION"):
         raise t.error(f"unexpected token {name!r}, expected a joint name", kw_line)
@@ -174,6 +175,7 @@ def _parse_joint(t: _Tokens, joints: list[BVHJoint], parent: int, kw_line: int) 
     index = len(joints)
     joint = BVHJoint(name=name, parent=parent, offset=np.zeros(3))
     joints.append(joint)
+    t.names.add(name)
     have_offset = have_channels = False
     while True:
         peek = t.peek()
