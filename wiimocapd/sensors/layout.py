@@ -35,7 +35,7 @@ class SensorSpec:
     fraction : float
         Position along the bone from ``joint`` (0) to ``child`` (1).
     face : tuple of 3 floats
-        Direction the button face points, in rest-pose world axes (Y up); only its part
+        Direction the button face points, in the bone's local frame; only its part
         perpendicular to the bone counts.
     standoff_m : float
         Distance of the sensor from the bone axis along ``face`` (limb radius).
@@ -113,11 +113,33 @@ def _limb(side: str, slot: int, upper: str, lower: str, end: str, remote_name: s
 
 
 #: The paper's layout (figure 2): a Wii Remote on each forearm and shin, its Nunchuk on the cable
-#: on the upper arm or thigh. Arms face up in the rest pose (back of the forearm), legs face
-#: forward (+Z, the skeleton's facing direction at rest).
+#: on the upper arm or thigh. ``face`` is in each bone's local frame of the shipped mocap skeleton
+#: (bones along local X, Maya style; see :func:`tpose_layout` for skeletons whose rest pose is a
+#: T-pose): on the arms it is local +Y on the left / -Y on the right, the lateral side of a hanging
+#: arm (the back of the forearm with the palm turned to the thigh); on the legs local +Z / -Z, the
+#: front of the thigh and shin.
 DEFAULT_LAYOUT = SensorLayout("xie2008-8", (
     *_limb("l", 0, "UpperArm", "LowerArm", "Hand", "forearm_l", "upperarm_l", (0.0, 1.0, 0.0)),
-    *_limb("r", 1, "UpperArm", "LowerArm", "Hand", "forearm_r", "upperarm_r", (0.0, 1.0, 0.0)),
+    *_limb("r", 1, "UpperArm", "LowerArm", "Hand", "forearm_r", "upperarm_r", (0.0, -1.0, 0.0)),
     *_limb("l", 2, "UpperLeg", "LowerLeg", "Foot", "shin_l", "thigh_l", (0.0, 0.0, 1.0)),
-    *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, 1.0)),
+    *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, -1.0)),
 ))
+
+
+def tpose_layout(layout: SensorLayout, rest_global_rotations: NDArray[np.float64],
+                 joint_names: tuple[str, ...]) -> SensorLayout:
+    """The same placement for a skeleton whose rest pose is a T-pose facing +Z (CMU style).
+
+    In a T-pose with palms down the back of the forearm faces up (+Y); lowering the arm turns
+    that into the lateral side, which is where the default layout puts the button face. Legs
+    face forward (+Z). The world directions are expressed in each bone's rest frame.
+    """
+    from scipy.spatial.transform import Rotation
+
+    out = []
+    for s in layout.sensors:
+        world = (0.0, 1.0, 0.0) if "arm" in s.name else (0.0, 0.0, 1.0)
+        q = rest_global_rotations[list(joint_names).index(s.joint)]
+        local = Rotation.from_quat([q[1], q[2], q[3], q[0]]).inv().apply(world)
+        out.append(SensorSpec(**{**asdict(s), "face": tuple(float(v) for v in local)}))
+    return SensorLayout(layout.name + "-tpose", tuple(out))

@@ -99,7 +99,8 @@ def hands_meet(hand_l: NDArray[np.float64], hand_r: NDArray[np.float64],
     w = max(1, int(n * search_fraction))
     out: list[int | None] = []
     for lo, hi in ((0, w), (n - w, n)):
-        k = lo + int(np.argmin(d[lo:hi]))
+        seg = d[lo:hi]
+        k = lo + int(np.argmax(seg <= seg.min() + 0.01))  # first frame at the closest approach
         out.append(k if d[k] <= meet_m else None)
     return out[0], out[1]
 

@@ -380,12 +380,23 @@ class SimulatedWiimote:
             self._read = None
 
     def reconnect(self) -> None:
-        """The remote comes back in its power-up state, same serial/address (PROTOCOL §2.5)."""
+        """The remote comes back in its power-up state, same serial/address (PROTOCOL §2.5).
+
+        The device side does not care whether the host still holds a handle: a host that closed
+        it after the loss (as ``ControllerLink.lose`` does) calls :meth:`open` to get it back.
+        """
         with self._lock:
-            if self._closed:
-                raise TransportError(f"{self.info.path}: transport is closed")
             self._connected = True
             self._power_up(self.clock.now())
+
+    def open(self) -> SimulatedWiimote:
+        """Reopen the handle after ``close`` (the host opening the new hidraw node after a
+        reconnect); TransportError while the device is disconnected. Returns ``self``."""
+        with self._lock:
+            if not self._connected:
+                raise TransportError(f"{self.info.path}: device disconnected")
+            self._closed = False
+            return self
 
     # --- Transport ---------------------------------------------------------------------------
 

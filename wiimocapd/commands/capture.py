@@ -1,0 +1,131 @@
+"""Stream 60 Hz sensor frames: live from the controllers, from a recording, or simulated.
+
+With ``--jsonl`` every frame is one JSON object on stdout (``t`` in seconds of recording time,
+``accel_g`` as 8 lists of 3 floats in configured sensor order, ``fresh``, ``ticks_since_fresh``,
+``connected``); without it a status line per ~0.1 s (or per frame with ``--every-frame``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterator, Sequence
+from typing import TextIO
+
+from ..capture import sources
+from ..capture.link import ControllerLink
+from ..capture.pipeline import LiveCapture
+from ..capture.snapshot import SensorFrame
+from ..config import Config, load_config
+from ..errors import WiimocapError
+from ..transports.base import MonotonicClock
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``wiimocapd capture``."""
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--replay", metavar="FILE.hid", help="replay a hid-recorder file")
+    src.add_argument("--simulate", action="store_true",
+                     help="four simulated Wii Remotes + Nunchuks (realistic link)")
+    parser.add_argument("--fast", action="store_true",
+                        help="as fast as possible (replay, or simulate on virtual time)")
+    parser.add_argument("--seconds", type=float, default=None, metavar="N",
+                        help="stop after N seconds of capture time")
+    parser.add_argument("--jsonl", action="store_true", help="one JSON object per frame")
+    parser.add_argument("--every-frame", action="store_true",
+                        help="a human line per frame instead of ~10 per second")
+    parser.add_argument("--profile", default="realistic", choices=sorted(sources.LINK_PROFILES),
+                        help="link profile of --simulate (default: realistic)")
+    parser.add_argument("--config", metavar="FILE", help="config file (default: /etc/wiimocapd)")
+
+
+def _config(args: argparse.Namespace) -> Config:
+    if args.config is None and (args.replay or args.simulate):
+        return sources.default_config()  # offline sources do not depend on the host's config
+    return load_config(args.config)
+
+
+def _frames(args: argparse.Namespace, config: Config
+            ) -> tuple[Iterator[SensorFrame], list[ControllerLink], float, LiveCapture | None]:
+    """The frame source, its links, the time origin of ``t`` and the live capture to stop."""
+    if args.replay:
+        run = sources.replay_run(args.replay, fast=args.fast, config=config)
+        return run.frames, run.links, 0.0, None
+    if args.simulate and args.fast:
+        run = sources.simulated_run(args.seconds if args.seconds is not None else 10.0,
+                                    config=config, profile=args.profile)
+        return run.frames, run.links, 0.0, None
+    buffer = sources.SnapshotBuffer(config.controllers.sensor_names)
+    clock = MonotonicClock()
+    if args.simulate:
+        sims = sources.simulated_controllers(4, clock=clock, profile=args.profile)
+        links = sources.simulated_links(sims, buffer, config=config)
+    else:
+        links = sources.live_links(config, buffer)
+        sources.open_now(links)
+    live = LiveCapture(links, buffer, rate_hz=config.capture.rate_hz, clock=clock,
+                       scan_interval_s=config.capture.scan_interval_s)
+    t0 = clock.now()
+    return live.frames(args.seconds), links, t0, live
+
+
+def _human_line(frame: SensorFrame, t: float, names: Sequence[str],
+                links: Sequence[ControllerLink]) -> str:
+    """``t=  1.23  forearm_l +0.01 -0.02 +1.00* ...`` (``*`` fresh, ``-`` absent)."""
+    parts = [f"t={t:8.3f}"]
+    for name, a, fresh, conn in zip(names, frame.accel_g, frame.fresh, frame.connected,
+                                    strict=True):
+        mark = "*" if fresh else ("-" if not conn else " ")
+        parts.append(f"{name} {a[0]:+.2f} {a[1]:+.2f} {a[2]:+.2f}{mark}")
+    states = " ".join(f"{lk.slot}:{lk.stats.state[:6]}" for lk in links)
+    return "  ".join(parts) + f"  [{states}]"
+
+
+def _emit(out: TextIO, text: str) -> None:
+    out.write(text + "\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Stream frames until the source ends, ``--seconds`` pass, or Ctrl-C."""
+    config = _config(args)
+    if args.fast and not (args.replay or args.simulate):
+        raise WiimocapError("--fast needs --replay or --simulate")
+    frames, links, t0, live = _frames(args, config)
+    names = config.controllers.sensor_names
+    out = sys.stdout
+    period = 1.0 / config.capture.rate_hz
+    n = 0
+    try:
+        for frame in frames:
+            t = frame.t - t0
+            if args.seconds is not None and t > args.seconds + 1e-9:
+                break
+            n += 1
+            if args.jsonl:
+                line = frame.to_json()
+                line["t"] = round(t, 6)
+                _emit(out, json.dumps(line, separators=(",", ":")))
+            elif args.every_frame or n % max(1, round(0.1 / period)) == 0:
+                _emit(out, _human_line(frame, t, names, links))
+        out.flush()
+    except BrokenPipeError:
+        # the reader went away (``| head``): stop quietly, and keep Python's exit-time flush of
+        # the dead stdout from printing a second error
+        _silence_stdout()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if live is not None:
+            live.stop()
+    return 0
+
+
+def _silence_stdout() -> None:
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a real file (capsys): nothing to silence
+        pass

@@ -1,0 +1,59 @@
+"""Synchronise one real recording with its mocap take (the I/O half of ``sensors.sync``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import structlog
+
+from ..capture.link import ControllerLink
+from ..capture.pipeline import run_timeline
+from ..capture.snapshot import SensorFrame, SnapshotBuffer
+from ..errors import SyncError
+from ..transports.recording import Recording, read_recording
+from ..transports.replay import replay_transports
+from .layout import DEFAULT_LAYOUT, SensorLayout
+from .physics import sensor_track
+from .sync import SyncResult, estimate_sync
+from .takes import Take
+
+RATE_HZ = 60.0
+
+
+def replay_frames(recording: Recording, layout: SensorLayout = DEFAULT_LAYOUT
+                  ) -> list[SensorFrame]:
+    """All 60 Hz frames of a recording, replayed as fast as possible (device index = slot)."""
+    buffer = SnapshotBuffer(layout.names, tuple(
+        3.8 if s.kind == "remote" else 2.6 for s in layout.sensors))
+    links = []
+    for slot, tr in enumerate(replay_transports(recording)):
+        r_idx = next((i for i, s in enumerate(layout.sensors)
+                      if s.slot == slot and s.kind == "remote"), None)
+        n_idx = next((i for i, s in enumerate(layout.sensors)
+                      if s.slot == slot and s.kind == "nunchuk"), None)
+        links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
+                                    transport=tr))
+    with structlog.testing.capture_logs():
+        return list(run_timeline(links, buffer, t_begin=0.0))
+
+
+def sync_recording(take: Take, hid_path: Path, layout: SensorLayout = DEFAULT_LAYOUT
+                   ) -> tuple[SyncResult, list[SensorFrame]]:
+    """Find the strikes in ``take`` and in the recording at ``hid_path`` and align them."""
+    frames = replay_frames(read_recording(hid_path), layout)
+    if not frames:
+        raise SyncError(f"{hid_path}: the recording holds no data")
+    names = list(take.skeleton.names)
+    try:
+        fl, fr = layout.index("forearm_l"), layout.index("forearm_r")
+    except Exception as err:
+        raise SyncError("synchronisation needs the forearm_l and forearm_r sensors") from err
+    gp, gr = take.global_pose()
+    track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout)
+    virtual = track.specific_force_g(take.times)[:, [fl, fr]]
+    measured = np.stack([f.accel_g[[fl, fr]] for f in frames])
+    result = estimate_sync(measured, virtual, gp[:, names.index("Hand_L")],
+                           gp[:, names.index("Hand_R")], RATE_HZ)
+    # recording frame j is the tick at (j+1)/60 of recording time from its first event
+    return result, frames

@@ -1,0 +1,175 @@
+"""Synthesise a 4-controller Wii Remote session from a mocap take.
+
+Each controller is a :class:`~wiimocapd.transports.simulated.SimulatedWiimote` on its own virtual
+clock, fed by the take's virtual sensors through the profile's error model, and driven by the
+real capture links (so the handshake, calibration reads and decoding are the live code). Every
+input report is recorded with its arrival time, and the 60 Hz frames come out of the same
+snapshot buffer the daemon uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..capture.link import ControllerLink
+from ..capture.pipeline import run_timeline
+from ..capture.snapshot import SensorFrame, SnapshotBuffer
+from ..transports.base import TimedReport, VirtualClock
+from ..transports.recording import RecordingWriter
+from ..transports.simulated import SimulatedWiimote
+from .layout import DEFAULT_LAYOUT, SensorLayout
+from .physics import SensorTrack, sensor_track
+from .profiles import ErrorProfile, SensorErrors, corrupt, draw_sensor_errors
+from .takes import Take
+
+GRID_HZ = 1000.0  # specific force is tabulated at 1 kHz and interpolated at report times
+LEAD_S = 0.2  # recording time after the take ends
+
+
+@dataclass
+class SynthResult:
+    """What one synthesised session produced.
+
+    Attributes
+    ----------
+    frames : list of SensorFrame
+        The 60 Hz capture frames, recording time from 0 (ticks at k/60).
+    offset_s : float
+        Recording time minus mocap time of any event.
+    f_true_g : ndarray of shape (n_take_frames, n_sensors, 3)
+        Noise-free specific force at the take's frame times (what an ideal sensor reads).
+    """
+
+    frames: list[SensorFrame]
+    offset_s: float
+    f_true_g: NDArray[np.float64]
+    n_reports: int = 0
+    track: SensorTrack | None = None
+    meta: dict[str, object] = field(default_factory=dict)
+
+    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Frame times (n,), accelerations (n, n_sensors, 3), freshness (n, n_sensors)."""
+        t = np.array([f.t for f in self.frames])
+        a = np.stack([f.accel_g for f in self.frames]) if self.frames else np.zeros((0, 8, 3))
+        fr = np.stack([f.fresh for f in self.frames]) if self.frames else np.zeros((0, 8), bool)
+        return t, a, fr
+
+
+AccelSource = Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64] | None]]
+
+
+def _accel_sources(f_grid: NDArray[np.float64], t0_grid: float, layout: SensorLayout,
+                   profile: ErrorProfile, errs: SensorErrors, rng: np.random.Generator,
+                   offset_s: float) -> list[AccelSource]:
+    """One acceleration source per controller slot: (remote, nunchuk) in g at device time t."""
+    n_grid = f_grid.shape[0]
+    sources = []
+    for slot in sorted({s.slot for s in layout.sensors}):
+        idx_r = [i for i, s in enumerate(layout.sensors) if s.slot == slot and s.kind == "remote"]
+        idx_n = [i for i, s in enumerate(layout.sensors) if s.slot == slot and s.kind == "nunchuk"]
+        ir = idx_r[0] if idx_r else None
+        inn = idx_n[0] if idx_n else None
+
+        def source(t: float, ir: int | None = ir, inn: int | None = inn
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+            x = (t - offset_s - t0_grid) * GRID_HZ
+            k = int(np.clip(np.floor(x), 0, n_grid - 2))
+            frac = float(np.clip(x - k, 0.0, 1.0))
+            f = f_grid[k] * (1 - frac) + f_grid[k + 1] * frac
+            noisy = corrupt(f[None], errs, profile.noise_sd_g, rng)[0]
+            remote = noisy[ir] if ir is not None else np.array([0.0, 0.0, 1.0])
+            nunchuk = noisy[inn] if inn is not None else None
+            return remote, nunchuk
+
+        sources.append(source)
+    return sources
+
+
+def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
+                       profile: ErrorProfile, seed: int = 0, offset_s: float = 0.0,
+                       out: TextIO | None = None, comments: tuple[str, ...] = ()) -> SynthResult:
+    """Run four simulated controllers wearing ``layout`` through ``take``.
+
+    Parameters
+    ----------
+    offset_s : float
+        Shift of the recording against the mocap: an event at mocap time tau is at recording
+        time tau + offset_s (the pose before the take's first frame is held).
+    out : text file, optional
+        Where to write the hid-recorder file (every input report, handshake included).
+    """
+    rng = np.random.default_rng(seed)
+    names = list(take.skeleton.names)
+    gp, gr = take.global_pose()
+    kinds = [s.kind for s in layout.sensors]
+    errs = draw_sensor_errors(profile, kinds, np.random.default_rng([seed, 1]))
+    track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout,
+                         mount_error=None if profile.mount_error_deg == 0 else errs.mount)
+    t0_grid = -1.0
+    t_grid = np.arange(t0_grid, take.times[-1] + 1.0, 1.0 / GRID_HZ)
+    f_grid = track.specific_force_g(t_grid)
+    true_track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout)
+    f_true = true_track.specific_force_g(take.times)
+    sources = _accel_sources(f_grid, t0_grid, layout, profile, errs, rng, offset_s)
+    buffer = SnapshotBuffer(layout.names, tuple(
+        3.8 if s.kind == "remote" else 2.6 for s in layout.sensors))
+    writer = (RecordingWriter(out, t0=0.0, description=f"synthesised from {take.name}")
+              if out else None)
+    for c in comments:
+        if writer is not None:
+            writer.comment(c)
+    clocks, links = [], []
+    n_reports = [0]
+
+    def on_report(slot: int, r: TimedReport) -> None:
+        n_reports[0] += 1
+        if writer is not None:
+            writer.write_event(slot, r.t, r.data)
+
+    slots = sorted({s.slot for s in layout.sensors})
+    for k, slot in enumerate(slots):
+        clock = VirtualClock()
+        has_nunchuk = any(s.slot == slot and s.kind == "nunchuk" for s in layout.sensors)
+        sim = SimulatedWiimote(
+            sources[k], clock=clock, index=slot, nunchuk=has_nunchuk,
+            rate_hz=profile.rate_hz, jitter_s=profile.jitter_s, loss=profile.loss,
+            burst_rate_hz=profile.burst_rate_hz, burst_ms=profile.burst_stall_s * 1000.0,
+            spike_rate=profile.spike_rate, random_state=int(rng.integers(1 << 31)))
+        if writer is not None:
+            writer.add_device(sim.info)
+        r_idx = next((i for i, s in enumerate(layout.sensors)
+                      if s.slot == slot and s.kind == "remote"), None)
+        n_idx = next((i for i, s in enumerate(layout.sensors)
+                      if s.slot == slot and s.kind == "nunchuk"), None)
+        links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
+                                    transport=sim, on_report=on_report))
+        clocks.append(clock)
+    t_end = take.times[-1] + offset_s + LEAD_S
+    import structlog
+
+    with structlog.testing.capture_logs():  # per-device bring-up logs are noise here
+        frames = list(run_timeline(links, buffer, t_end=t_end, device_clocks=clocks))
+    if writer is not None:
+        writer.close()
+    return SynthResult(frames, offset_s, f_true, n_reports[0], track, {"take": take.name, "profile": profile.name, "seed": seed,
+                        "offset_s": offset_s})
+
+
+def frames_for_take(result: SynthResult, n_take_frames: int, rate_hz: float = 60.0
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Pair take frames with recording frames: (take indices, recording frame indices).
+
+    Take frame i (mocap time i/rate) pairs with the recording tick nearest to i/rate + offset.
+    Frames without a recording tick (outside the recording) are left out.
+    """
+    t, _, _ = result.arrays()
+    ticks = np.rint((np.arange(n_take_frames) / rate_hz + result.offset_s) * rate_hz).astype(int)
+    # recording frame j has tick time (j+1)/rate
+    rec = ticks - 1
+    ok = (rec >= 0) & (rec < len(t))
+    return np.nonzero(ok)[0], rec[ok]

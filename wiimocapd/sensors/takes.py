@@ -1,0 +1,109 @@
+"""A mocap take ready for sensor synthesis and training: 60 Hz, joint set, metres.
+
+Loading goes BVH -> Motion (any skeleton) -> resampled to 60 Hz -> projected onto the fixed
+joint set by a joint map -> units converted to metres. Everything downstream (virtual sensors,
+database, model, evaluation) works on :class:`Take`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import BVHError
+from ..skeleton.jointset import (
+    JOINTS_18,
+    JointSet,
+    Pose,
+    detect_joint_map,
+    extract_pose,
+    skeleton_for_jointset,
+)
+from ..skeleton.kinematics import Skeleton, forward_kinematics, load_motion, resample
+
+RATE_HZ = 60.0
+
+
+def units_to_metres(skeleton: Skeleton) -> float:
+    """Scale of a joint-set skeleton's units, judged from its leg length (knee to ankle + hip
+    to knee). An adult leg is 0.7-1.0 m: 60-120 units means centimetres, 0.6-1.2 metres, 24-48
+    inches (some CMU conversions); anything else is scaled to a 0.85 m leg."""
+    names = list(skeleton.names)
+    leg = float(np.linalg.norm(skeleton.offsets[names.index("LowerLeg_L")])
+                + np.linalg.norm(skeleton.offsets[names.index("Foot_L")]))
+    for lo, hi, scale in ((60.0, 120.0, 0.01), (0.6, 1.2, 1.0), (24.0, 48.0, 0.0254)):
+        if lo <= leg <= hi:
+            return scale
+    return 0.85 / leg if leg > 0 else 0.01
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file, recorded in databases and models for provenance."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class Take:
+    """One mocap clip at 60 Hz in the joint set, in metres.
+
+    Attributes
+    ----------
+    pose : Pose
+        Local rotations (n_frames, n_joints, 4) and root position in metres.
+    skeleton : Skeleton
+        The joint set's skeleton, offsets in metres.
+    """
+
+    name: str
+    source: str
+    sha256: str
+    pose: Pose
+    skeleton: Skeleton
+
+    @property
+    def n_frames(self) -> int:
+        return self.pose.n_frames
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.pose.frame_time_s
+
+    @property
+    def times(self) -> NDArray[np.float64]:
+        return np.arange(self.n_frames) * self.pose.frame_time_s
+
+    def global_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Joint positions (m) and orientations from forward kinematics."""
+        return forward_kinematics(self.skeleton, self.pose.root_position,
+                                  self.pose.local_rotations)
+
+    def with_pose(self, pose: Pose, suffix: str = "") -> Take:
+        return replace(self, pose=pose, name=self.name + suffix)
+
+
+def load_take(path: str | Path, rate_hz: float = RATE_HZ, jointset: JointSet = JOINTS_18) -> Take:
+    """Read a BVH clip of any common skeleton as a 60 Hz take in the joint set."""
+    path = Path(path)
+    motion = load_motion(path)
+    joint_map = detect_joint_map(motion.skeleton, jointset)
+    if motion.n_frames < 2:
+        raise BVHError("a take needs at least 2 frames", str(path), 0)
+    motion60 = resample(motion, rate_hz)
+    pose = extract_pose(motion60, joint_map)
+    trans = motion.translations() if motion.local_translations is not None else None
+    src_offsets = trans.mean(axis=0) if trans is not None else None
+    sk = skeleton_for_jointset(motion.skeleton, joint_map, src_offsets)
+    scale = units_to_metres(sk)
+    sk = Skeleton(sk.names, sk.parents, sk.offsets * scale, sk.rest_rotations,
+                  tuple(None if e is None else e * scale for e in sk.end_sites))
+    pose = Pose(pose.jointset, pose.local_rotations, pose.root_position * scale,
+                pose.frame_time_s)
+    return Take(path.stem, str(path), file_sha256(path), pose, sk)
