@@ -302,12 +302,15 @@ def _import_hid_replay(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
 
 
 def _hid_replay(
-    path: Path, monkeypatch: pytest.MonkeyPatch, *, strip_event_lines: bool = False
+    path: Path, monkeypatch: pytest.MonkeyPatch, *, strip_event_lines: bool = False,
+    short: bool = True,
 ) -> dict[int, _FakeUhidDevice]:
     """Run hid-tools' HIDReplay (both parsing passes) on ``path`` without /dev/uhid or sleeping.
 
     ``strip_event_lines`` feeds the event pass lines without their newline, which is what
     hid-tools' header pass already does (``line.strip()``); see the multi-device test.
+    ``short=False`` for files longer than hid-replay's 2 s wait cap: with ``time.sleep`` stubbed
+    the wall clock does not advance, so it hits the cap and re-bases, as it would after a pause.
     """
     hid_replay = _import_hid_replay(monkeypatch)
     monkeypatch.setattr(
@@ -324,7 +327,7 @@ def _hid_replay(
         replay.inject_events()
         devices = dict(replay._devices)
     assert all(d.created and d.destroyed for d in devices.values())
-    assert all(s < 2 for s in sleeps)
+    assert all(s < 2 for s in sleeps) if short else all(s <= 2 for s in sleeps)
     return devices
 
 
@@ -410,3 +413,17 @@ def test_we_read_what_hid_tools_writes() -> None:
     assert rec.devices[0].rdesc == WIIMOTE_RDESC
     assert [e.data for e in rec.events] == [CORE_ACCEL, EXT, bytes.fromhex("200000020000c8")]
     assert [e.t for e in rec.events] == [0.0, 1.25, 2.5]
+
+
+def test_hid_tools_replays_the_simulated_fixture(monkeypatch: pytest.MonkeyPatch) -> None:
+    """fixtures/sim-4x-swing.hid (tools/make-fixtures) goes through hid-tools' parser: 4 devices
+    with our descriptor and ids, and exactly the reports our own reader sees, per device."""
+    path = Path(__file__).resolve().parents[2] / "fixtures" / "sim-4x-swing.hid"
+    ours = parse_recording(path.read_text().splitlines(), str(path))
+    devices = _hid_replay(path, monkeypatch, strip_event_lines=True, short=False)  # see above
+    assert sorted(devices) == [0, 1, 2, 3]
+    for idx, dev in devices.items():
+        assert bytes(dev.rdesc) == WIIMOTE_RDESC
+        assert tuple(dev.info) == (5, 0x057E, 0x0306) and dev.name == "Nintendo RVL-CNT-01"
+        assert dev.inputs == [e.data for e in ours.events if e.device == idx]
+        assert len(dev.inputs) > 1000

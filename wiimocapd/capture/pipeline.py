@@ -46,8 +46,8 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
                  scan_interval_s: float = 1.0) -> Iterator[SensorFrame]:
     """Yield one frame per ``1/rate_hz`` of timeline time from ``t_begin``.
 
-    Each link must hold a transport (replay or simulated); its session is started at
-    ``t_begin``. Reports are handled strictly in arrival order across controllers, and every
+    Links that hold a transport (replay or simulated) start their session at ``t_begin``; a link
+    without one (absent controller) yields flagged sensors until its opener succeeds. Reports are handled strictly in arrival order across controllers, and every
     report that arrived at or before a tick is in that tick's snapshot. The stream ends at
     ``t_end``, or when every replayed controller has reached the end of its recording.
 
@@ -68,7 +68,8 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
     finished = [False] * n
     period = 1.0 / rate_hz
     for link in links:
-        link.start(t_begin)
+        if link.transport is not None:  # an absent controller joins through its opener
+            link.start(t_begin)
     wall0 = pace.now() if pace is not None else 0.0
     k = 0
     while True:
@@ -107,6 +108,12 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
             assert report is not None
             links[best].poll(report.t)
             links[best].handle(report)
+        for clock in clocks:
+            # a virtual device clock is only moved by reads: keep a disconnected device in step
+            # with the timeline, so it comes back (reconnect) at the right time
+            advance_to = getattr(clock, "advance_to", None)
+            if callable(advance_to):
+                advance_to(tick)
         for i, link in enumerate(links):
             if link.transport is None and not finished[i]:
                 if link.try_reconnect(tick, scan_interval_s):

@@ -46,6 +46,10 @@ class SensorFrame:
         False while the sensor's controller (or the Nunchuk) is absent.
     n_samples : ndarray of shape (n_sensors,), int
         How many samples were averaged.
+    t_newest : float or None
+        Arrival time (same clock as the samples' ``t``) of the newest sample averaged into this
+        frame, over all sensors; None when no sensor was fresh. The daemon measures its
+        report-arrival-to-publish latency from it.
     """
 
     t: float
@@ -54,6 +58,7 @@ class SensorFrame:
     ticks_since_fresh: NDArray[np.int64]
     connected: NDArray[np.bool_]
     n_samples: NDArray[np.int64]
+    t_newest: float | None = None
 
     def to_json(self, names: tuple[str, ...] | None = None) -> dict[str, object]:
         """A JSON-ready dict (the ``capture --jsonl`` line)."""
@@ -156,6 +161,7 @@ class SnapshotBuffer:
         self._lock = threading.Lock()
         self.spikes = SpikeStats(np.zeros(n, np.int64), np.zeros(n, np.int64))
         self.n_ticks = 0
+        self._newest_t: float | None = None  # arrival of the newest sample this period
 
     @property
     def n_sensors(self) -> int:
@@ -175,6 +181,8 @@ class SnapshotBuffer:
             for s in self._filter.feed(st, a, self.spikes, sensor):
                 st.acc_sum += s
                 st.acc_n += 1
+                if self._newest_t is None or t > self._newest_t:
+                    self._newest_t = t
 
     def set_connected(self, sensor: int, connected: bool) -> None:
         """Mark a sensor present or absent (controller lost, Nunchuk unplugged)."""
@@ -207,5 +215,6 @@ class SnapshotBuffer:
                 since[i] = st.ticks_since_fresh
                 conn[i] = st.connected
             self.n_ticks += 1
+            newest, self._newest_t = self._newest_t, None
         return SensorFrame(t=t, accel_g=accel, fresh=fresh, ticks_since_fresh=since,
-                           connected=conn, n_samples=counts)
+                           connected=conn, n_samples=counts, t_newest=newest)

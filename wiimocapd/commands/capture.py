@@ -13,6 +13,8 @@ import sys
 from collections.abc import Iterator, Sequence
 from typing import TextIO
 
+import structlog
+
 from ..capture import sources
 from ..capture.link import ControllerLink
 from ..capture.pipeline import LiveCapture
@@ -20,6 +22,8 @@ from ..capture.snapshot import SensorFrame
 from ..config import Config, load_config
 from ..errors import WiimocapError
 from ..transports.base import MonotonicClock
+
+log = structlog.get_logger("wiimocapd.capture")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,7 +67,9 @@ def _frames(args: argparse.Namespace, config: Config
         links = sources.simulated_links(sims, buffer, config=config)
     else:
         links = sources.live_links(config, buffer)
-        sources.open_now(links)
+        if sources.open_now(links) == 0:
+            log.warning("no_controller_found",
+                        hint="pair with the red sync button; waiting for controllers")
     live = LiveCapture(links, buffer, rate_hz=config.capture.rate_hz, clock=clock,
                        scan_interval_s=config.capture.scan_interval_s)
     t0 = clock.now()

@@ -144,6 +144,10 @@ class ZmqPublisher:
         Permit tcp endpoints on non-loopback interfaces.
     context : zmq.Context, optional
         Shared context (needed for ``inproc://``); otherwise a private one, terminated on close.
+    xpub : bool
+        Use an XPUB socket (same delivery as PUB) so that subscriptions can be seen: the daemon
+        uses it to wait for a first subscriber (:meth:`wait_for_subscriber`) and to count
+        subscription events. Subscription messages are read by :meth:`poll_subscriptions`.
     """
 
     def __init__(
@@ -156,6 +160,7 @@ class ZmqPublisher:
         curve_client_keys: Iterable[str | bytes] | None = None,
         allow_remote: bool = False,
         context: zmq.Context[Any] | None = None,
+        xpub: bool = False,
     ) -> None:
         if isinstance(endpoints, str):
             endpoints = [endpoints]
@@ -170,11 +175,14 @@ class ZmqPublisher:
             raise ConfigError("; ".join(problems))
         self.sent = 0
         self.dropped = 0
+        self.subscribes = 0
+        """Subscribe events seen by :meth:`poll_subscriptions` (XPUB only; first per topic)."""
         self._owner: int | None = None
         self._own_context = context is None
         self._context = zmq.Context() if context is None else context
         self._auth: Any = None
-        self._socket = self._context.socket(zmq.PUB)
+        self._xpub = xpub
+        self._socket = self._context.socket(zmq.XPUB if xpub else zmq.PUB)
         try:
             self._socket.setsockopt(zmq.LINGER, int(linger_s * 1000))
             self._socket.setsockopt(zmq.SNDHWM, sndhwm)
@@ -227,6 +235,36 @@ class ZmqPublisher:
             self.dropped += 1
             return False
         self.sent += 1
+        return True
+
+    def poll_subscriptions(self, timeout_s: float = 0.0) -> int:
+        """Read pending XPUB subscription messages (waiting up to ``timeout_s`` for the first);
+        return how many were subscribes. Always 0 on a plain PUB socket."""
+        if not self._xpub:
+            return 0
+        self._claim()
+        n = 0
+        wait_ms = int(timeout_s * 1000)
+        while self._socket.poll(wait_ms, zmq.POLLIN):
+            wait_ms = 0
+            msg = self._socket.recv(zmq.NOBLOCK)
+            if msg[:1] == b"\x01":
+                n += 1
+        self.subscribes += n
+        return n
+
+    def wait_for_subscriber(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Block until a first subscription arrives (XPUB only), ``timeout_s`` passes or ``stop``
+        is set; True when subscribed. Once this returns True, later messages reach that
+        subscriber (no slow-joiner loss)."""
+        if not self._xpub:
+            raise RuntimeError("wait_for_subscriber needs ZmqPublisher(xpub=True)")
+        deadline = time.monotonic() + timeout_s
+        while self.subscribes == 0:
+            left = deadline - time.monotonic()
+            if left <= 0 or (stop is not None and stop.is_set()):
+                return False
+            self.poll_subscriptions(min(left, 0.05))
         return True
 
     def close(self) -> None:

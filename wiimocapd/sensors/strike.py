@@ -26,17 +26,18 @@ class StrikeTiming:
     hold: float = 0.6
     raise_s: float = 0.6
     swing: float = 0.15
+    impact: float = 0.05
     contact: float = 0.3
     lower: float = 0.6
     settle: float = 0.3
 
     @property
     def contact_at(self) -> float:
-        return self.hold + self.raise_s + self.swing
+        return self.hold + self.raise_s + self.swing + self.impact
 
     @property
     def duration(self) -> float:
-        return self.hold + self.raise_s + self.swing + self.contact + self.lower + self.settle
+        return self.contact_at + self.contact + self.lower + self.settle
 
 
 def _shortest_arc(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -128,16 +129,25 @@ def strike_segment(take: Take, frame: int, timing: StrikeTiming = StrikeTiming()
     t1 = timing.hold
     t2 = t1 + timing.raise_s
     t3 = t2 + timing.swing
-    t4 = t3 + timing.contact
+    t3b = t3 + timing.impact
+    t4 = t3b + timing.contact
+    # swing: accelerate over `swing` covering a fraction `a` of the way, then the fists collide
+    # and decelerate uniformly over `impact` (soft tissue: tens of ms) for the rest
+    a = timing.swing / (timing.swing + timing.impact)
+    v = 2 * a / timing.swing
     t5 = t4 + timing.lower
     for i, ti in enumerate(t):
         if ti < t1:
             q = base_a
         elif ti < t2:
             q = quat.slerp(base_a, ready, _smooth(np.array((ti - t1) / timing.raise_s)))
-        elif ti < t3:  # accelerate into the contact: s^2 reaches full speed at the stop
+        elif ti < t3:  # accelerate into the contact
             s = (ti - t2) / timing.swing
-            q = quat.slerp(ready, contact_a, np.array(s * s))
+            q = quat.slerp(ready, contact_a, np.array(a * s * s))
+        elif ti < t3b:  # the impact
+            tau = ti - t3
+            f = a + v * tau - v * tau * tau / (2 * timing.impact)
+            q = quat.slerp(ready, contact_a, np.array(min(f, 1.0)))
         elif ti < t4:
             q = contact_a
         elif ti < t5:

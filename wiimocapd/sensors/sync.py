@@ -134,10 +134,59 @@ def _refine_lag(sig_meas: NDArray[np.float64], sig_virt: NDArray[np.float64], k_
     return lag, max(0.0, best_c)
 
 
+def _coarse_lag(sig_m: NDArray[np.float64], sig_v: NDArray[np.float64], max_lag: int) -> int:
+    """Whole-take lag (measured minus virtual, frames) maximising the normalised correlation."""
+    best, best_c = 0, -np.inf
+    n_m, n_v = len(sig_m), len(sig_v)
+    for lag in range(-max_lag, max_lag + 1):
+        lo_v, hi_v = max(0, -lag), min(n_v, n_m - lag)
+        if hi_v - lo_v < n_v // 4:
+            continue
+        a = sig_v[lo_v:hi_v]
+        b = sig_m[lo_v + lag:hi_v + lag]
+        den = np.sqrt((a @ a) * (b @ b))
+        c = float(a @ b / den) if den > 0 else 0.0
+        if c > best_c:
+            best, best_c = lag, c
+    return best
+
+
+def mocap_strikes(sig_v: NDArray[np.float64], hand_l: NDArray[np.float64],
+                  hand_r: NDArray[np.float64], search_fraction: float = SEARCH_FRACTION,
+                  meet_m: float = MEET_DISTANCE_M, threshold: float = SPIKE_THRESHOLD_G
+                  ) -> tuple[int | None, int | None]:
+    """The strike frames of a take: the first (last) two-forearm spike while the hands touch.
+
+    The strikes come before and after the action, so the earliest qualifying spike in the first
+    part of the take and the latest in the last part are taken (an action can bring the hands
+    together too, e.g. a boxing guard), each refined to its local maximum.
+    """
+    d = np.linalg.norm(hand_l - hand_r, axis=-1)
+    near = np.convolve((d <= meet_m).astype(float), np.ones(7), mode="same") > 0
+    ok = near & (sig_v >= threshold)
+    n = len(sig_v)
+    w = max(1, int(n * search_fraction))
+    out: list[int | None] = []
+    for lo, hi, pick in ((0, w, 0), (n - w, n, -1)):
+        idx = np.nonzero(ok[lo:hi])[0]
+        if idx.size == 0:
+            out.append(None)
+            continue
+        k = lo + int(idx[pick])
+        a, b = max(0, k - 5), min(n, k + 6)
+        out.append(a + int(np.argmax(np.where(near[a:b], sig_v[a:b], 0.0))))
+    return out[0], out[1]
+
+
 def estimate_sync(measured_forearms_g: NDArray[np.float64],
                   virtual_forearms_g: NDArray[np.float64], hand_l: NDArray[np.float64],
-                  hand_r: NDArray[np.float64], rate_hz: float) -> SyncResult:
+                  hand_r: NDArray[np.float64], rate_hz: float,
+                  max_offset_s: float = 5.0) -> SyncResult:
     """Offset, drift and confidence between a recording and its mocap take.
+
+    The strikes are found in the mocap (hands together and a spike on both virtual forearm
+    sensors); a whole-take correlation of the spike signals gives the coarse lag, and a
+    template match around each strike refines it to a fraction of a frame.
 
     Parameters
     ----------
@@ -146,48 +195,51 @@ def estimate_sync(measured_forearms_g: NDArray[np.float64],
     virtual_forearms_g : ndarray of shape (n_mocap, 2, 3)
         The same sensors synthesised from the mocap at ``rate_hz`` (mocap time from 0).
     hand_l, hand_r : ndarray of shape (n_mocap, 3)
-        Wrist positions in metres, for the "fists meet" check.
+        Wrist positions in metres.
+    max_offset_s : float
+        Largest offset searched.
 
     Raises
     ------
     SyncError
         When no strike is found in the mocap or in the recording.
     """
-    meet = hands_meet(hand_l, hand_r)
     sig_v = spike_signal(virtual_forearms_g, rate_hz)
     sig_m = spike_signal(measured_forearms_g, rate_hz)
-    peaks_m = find_spikes(sig_m)
-    if meet[0] is None and meet[1] is None:
-        raise SyncError("no fist strike in the mocap: the hands never meet near the start or end "
-                        f"(closest approach must be under {MEET_DISTANCE_M:.2f} m)")
-    if peaks_m[0] is None and peaks_m[1] is None:
+    strikes = mocap_strikes(sig_v, hand_l, hand_r)
+    if strikes[0] is None and strikes[1] is None:
+        raise SyncError("no fist strike in the mocap: the hands never meet with a spike near "
+                        f"the start or end (hands within {MEET_DISTANCE_M:.2f} m, both forearms "
+                        f"above {SPIKE_THRESHOLD_G} g)")
+    if sig_m.size == 0 or sig_m.max() < SPIKE_THRESHOLD_G:
         raise SyncError("no fist strike in the recording: no spike on both forearm sensors "
-                        f"above {SPIKE_THRESHOLD_G} g near the start or end")
+                        f"above {SPIKE_THRESHOLD_G} g")
+    max_lag = int(round(max_offset_s * rate_hz))
+    if strikes[0] is not None and strikes[1] is not None:
+        # beyond half the strike spacing the start strike could pair with the end one
+        max_lag = min(max_lag, (strikes[1] - strikes[0]) // 2 - 1)
+    coarse = _coarse_lag(sig_m, sig_v, max_lag)
     half = int(round(0.4 * rate_hz))
     lags: list[float] = []
     confs: list[float] = []
     strikes_v: list[float] = []
-    strikes_m: list[float] = []
-    for which in (0, 1):
-        k_meet, k_meas = meet[which], peaks_m[which]
-        if k_meet is None or k_meas is None:
+    for k_virt in strikes:
+        if k_virt is None:
             continue
-        # the virtual spike nearest to where the hands meet is the mocap's strike instant
-        lo, hi = max(0, k_meet - half), min(len(sig_v), k_meet + half + 1)
-        k_virt = lo + int(np.argmax(sig_v[lo:hi]))
+        k_meas = k_virt + coarse
+        if not 0 <= k_meas < len(sig_m) or sig_m[max(0, k_meas - 3):k_meas + 4].max() < (
+                SPIKE_THRESHOLD_G):
+            continue  # this strike is outside the recording or not seen there
         lag, conf = _refine_lag(sig_m, sig_v, k_meas, k_virt, half_window=half,
-                                max_shift=int(round(0.15 * rate_hz)))
+                                max_shift=int(round(0.1 * rate_hz)))
         lags.append(lag)
         confs.append(conf)
         strikes_v.append(k_virt / rate_hz)
-        strikes_m.append((k_virt + lag) / rate_hz)
     if not lags:
-        raise SyncError("the strikes in the mocap and in the recording do not pair up "
-                        "(one is at the start, the other at the end)")
-    offset_frames_f = lags[0]
+        raise SyncError("no fist strike in the recording where the mocap has one")
     drift = (lags[-1] - lags[0]) / rate_hz if len(lags) == 2 else 0.0
     confidence = float(np.mean(confs)) * (1.0 if len(lags) == 2 else 0.5)
-    return SyncResult(offset_s=offset_frames_f / rate_hz,
-                      offset_frames=int(round(offset_frames_f)), drift_s=drift,
-                      confidence=confidence, rate_hz=rate_hz,
-                      mocap_strikes_s=tuple(strikes_v), sensor_strikes_s=tuple(strikes_m))
+    return SyncResult(offset_s=lags[0] / rate_hz, offset_frames=int(round(lags[0])),
+                      drift_s=drift, confidence=confidence, rate_hz=rate_hz,
+                      mocap_strikes_s=tuple(strikes_v),
+                      sensor_strikes_s=tuple(v + lag / rate_hz for v, lag in zip(strikes_v, lags)))

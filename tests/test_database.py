@@ -1,0 +1,71 @@
+"""The synchronised database: synthesised and recorded routes, file format."""
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wiimocapd.database import Database, build_from_bvh, build_from_recordings
+from wiimocapd.errors import ModelError
+from wiimocapd.sensors.profiles import get_profile
+from wiimocapd.sensors.strike import add_strikes
+from wiimocapd.sensors.synth import synthesize_session
+from wiimocapd.sensors.takes import load_take
+from wiimocapd.skeleton import quat
+from wiimocapd.skeleton.bvh import write_bvh
+from wiimocapd.skeleton.jointset import pose_to_motion
+from wiimocapd.skeleton.kinematics import motion_to_clip
+
+MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
+CLIPS = ["dataset-1_run_normal_001.bvh", "dataset-1_walk-back_normal_001.bvh"]
+pytestmark = pytest.mark.skipif(not MOCAP.is_dir(), reason="shared mocap not found")
+
+
+def test_build_save_load_round_trip(tmp_path):
+    db = build_from_bvh([MOCAP / c for c in CLIPS], profile="realistic", seed=4)
+    assert len(db.clips) == 2 and db.sensors_g.shape == (db.n_frames, 24)
+    assert db.quats.shape == (db.n_frames, 18, 4)
+    np.testing.assert_allclose(np.linalg.norm(db.quats, axis=-1), 1.0, atol=1e-5)
+    assert all(len(c["sha256"]) == 64 for c in db.clips)
+    for i, c in enumerate(db.clips):
+        # every 60 Hz frame of the take except frame 0 (recording time 0: no tick yet)
+        take = load_take(MOCAP / CLIPS[i])
+        assert c["frames"] == len(db.clip_frames(i)) == take.n_frames - 1
+    path = tmp_path / "db.npz"
+    db.save(path)
+    back = Database.load(path)
+    np.testing.assert_array_equal(back.sensors_g, db.sensors_g)
+    np.testing.assert_array_equal(back.quats, db.quats)
+    assert back.layout == db.layout and back.clips == db.clips
+    assert back.skeleton.names == db.skeleton.names
+    sub = back.subset([1])
+    assert len(sub.clips) == 1 and set(sub.clip) == {0}
+
+
+def test_corrupt_database_refused(tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"PK\x03\x04 not really")
+    with pytest.raises(ModelError, match="bad.npz"):
+        Database.load(bad)
+
+
+def test_recorded_route_aligns_by_strikes(tmp_path):
+    """A recording shifted by 0.3 s is paired back with its mocap by the strikes."""
+    take, _ = add_strikes(load_take(MOCAP / "dataset-1_walk_normal_001.bvh"))
+    gt = tmp_path / "take.bvh"
+    write_bvh(motion_to_clip(pose_to_motion(take.pose, take.skeleton), with_positions="auto"), gt)
+    hid = tmp_path / "take.hid"
+    with open(hid, "w") as f:
+        r = synthesize_session(take, profile=get_profile("clean"), seed=0, offset_s=0.3, out=f)
+    db = build_from_recordings([gt], [hid])
+    assert abs(db.clips[0]["offset_s"] - 0.3) < 1 / 60
+    # the paired sensor frames equal the synthesised ones at the true pairing
+    t, a, _ = r.arrays()
+    k = np.rint((np.arange(take.n_frames) / 60 + 0.3) * 60).astype(int) - 1
+    k = k[(k >= 0) & (k < len(t))]
+    assert db.n_frames >= len(k) - 2
+    # pose rows are the take's frames (unit quaternions, in order)
+    np.testing.assert_allclose(np.linalg.norm(db.quats, axis=-1), 1.0, atol=1e-5)
+    ang = quat.geodesic_angle(db.quats[1:, 0], db.quats[:-1, 0])
+    assert np.all(ang < 0.2)

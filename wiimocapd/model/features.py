@@ -1,0 +1,108 @@
+"""Pose targets and sensor features shared by every pose model (pure numpy, no I/O).
+
+**Pose target.** 18 local joint rotations ``[w, x, y, z]``; the root's is its global orientation.
+Accelerometers sense gravity, not heading about the vertical, so the root is reduced to its tilt
+(``quat.remove_heading``, world up = +Y) before anything is learned, and scored without heading.
+Each joint is hemisphere-aligned to a per-joint *reference rotation* (the Markley mean of the
+training targets, ``quat.mean_quaternion``) before averaging, PCA or regression: ``w >= 0`` would
+flip joints that sit near 180° (the thighs of the shared skeleton) back and forth. Outputs are
+renormalised per joint and re-aligned to the reference.
+
+**Sensor features.** Each of the ``3 * n_used`` accelerometer columns (g) is standardised by the
+training mean and standard deviation (floored at 0.05 g so a near-constant axis cannot blow up).
+A sensor that is not available is replaced by 0 after standardisation, i.e. by its training mean.
+Windowed models see the standardised frame at a few past lags (``lags`` in frames, 0 first);
+before the first frame of a sequence the first frame is repeated (batch and stream alike).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wiimocapd.skeleton import quat
+
+__all__ = [
+    "UP",
+    "STD_FLOOR_G",
+    "tilt_only",
+    "reference_rotations",
+    "encode_poses",
+    "decode_poses",
+    "fit_scaler",
+    "standardise",
+    "window_index",
+]
+
+#: World vertical of the joint-set skeletons (BVH Y up).
+UP = (0.0, 1.0, 0.0)
+#: Smallest standard deviation used when standardising a sensor column (g).
+STD_FLOOR_G = 0.05
+
+
+def tilt_only(local_rotations: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Return a float64 copy with the root (joint 0) reduced to its tilt (heading removed)."""
+    q = np.array(local_rotations, dtype=np.float64)
+    q[:, 0] = quat.remove_heading(q[:, 0], UP)
+    return quat.normalize(q)
+
+
+def reference_rotations(local_rotations: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per-joint Markley mean rotation over frames, shape (n_joints, 4)."""
+    return quat.mean_quaternion(np.asarray(local_rotations, dtype=np.float64), axis=0)
+
+
+def encode_poses(local_rotations: NDArray[np.float64],
+                 reference: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, J, 4) rotations -> (n, 4J) vectors aligned to the per-joint reference."""
+    q = np.asarray(local_rotations, dtype=np.float64)
+    return quat.align_hemisphere(q, reference).reshape(q.shape[0], -1)
+
+
+def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, 4J) vectors -> (n, J, 4) unit quaternions in the reference's hemisphere.
+
+    A joint whose vector is (numerically) zero falls back to its reference rotation.
+    """
+    v = np.asarray(vectors, dtype=np.float64).reshape(len(vectors), -1, 4)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    ok = n > 1e-9
+    q = np.where(ok, v / np.where(ok, n, 1.0), reference[None])
+    d = np.sum(q * reference[None], axis=-1, keepdims=True)
+    return np.where(d < 0, -q, q)
+
+
+def fit_scaler(X: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Column mean and floored standard deviation of the training sensor matrix."""
+    Xa = np.asarray(X, dtype=np.float64)
+    return Xa.mean(axis=0), np.maximum(Xa.std(axis=0), STD_FLOOR_G)
+
+
+def standardise(X: NDArray[np.floating], mean: NDArray[np.float64], std: NDArray[np.float64],
+                col_available: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """(X - mean) / std, with unavailable columns set to 0 (the training mean)."""
+    Z = (np.asarray(X, dtype=np.float64) - mean) / std
+    if col_available is not None:
+        Z = np.where(col_available, Z, 0.0)
+    return Z
+
+
+def window_index(n: int, lags: tuple[int, ...],
+                 starts: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
+    """Row indices (n, len(lags)) of frame t - lag, clamped at the start of each sequence.
+
+    ``starts[i]`` is the first row of row i's sequence (clip); default 0 for all rows.
+    """
+    t = np.arange(n)[:, None] - np.asarray(lags, dtype=np.int64)[None, :]
+    s = np.zeros(n, dtype=np.int64) if starts is None else np.asarray(starts, dtype=np.int64)
+    return np.maximum(t, s[:, None])
+
+
+def sequence_starts(clip: NDArray[np.integer]) -> NDArray[np.int64]:
+    """First row of each row's run of equal clip ids (rows of one clip are contiguous)."""
+    c = np.asarray(clip)
+    n = len(c)
+    new = np.ones(n, dtype=bool)
+    new[1:] = c[1:] != c[:-1]
+    first = np.nonzero(new)[0]
+    return first[np.cumsum(new) - 1].astype(np.int64)

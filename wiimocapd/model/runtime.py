@@ -1,0 +1,369 @@
+"""The pose model the daemon and the commands use: train, save/load, batch predict, stream.
+
+A :class:`PoseModel` bundles the sensor standardisation, one method of
+:mod:`wiimocapd.model.pose_models`, the per-joint reference rotations and the smoothing. Files
+are one ``.npz`` of numeric arrays plus a JSON header (format ``wiimocapd.pose_model``), read with
+``allow_pickle=False``; anything wrong raises :class:`~wiimocapd.errors.ModelError` naming the file.
+
+Input is always the full 60 Hz frame of the model's layout (``sensor_names``, x/y/z in g per
+sensor, i.e. ``3 * len(sensor_names)`` columns) and a per-sensor availability mask; a model
+trained on fewer sensors (``used_sensors``) ignores the others. Output: unit quaternions
+``[w, x, y, z]`` (n, J, 4), local rotations in ``joint_names`` order, the root (joint 0) as a
+tilt-only global rotation (no heading: ``header["root_tilt_only"] is True``).
+
+Smoothing (applied to the hemisphere-aligned pose vector, then renormalised):
+``"offline"`` zero-phase Butterworth (``sosfiltfilt``, no lag, whole sequences only),
+``"causal"`` the same Butterworth run forwards with carried state (what :meth:`stream` does, frame
+by frame), ``"none"``. ``stream().step()`` over the frames of a recording equals
+``predict(..., smooth="causal")`` over the same frames, up to float rounding.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wiimocapd.errors import ModelError
+from wiimocapd.model import features as F
+from wiimocapd.model.io import load_model, save_model
+from wiimocapd.model.pose_models import DEFAULT_METHOD, METHODS, PoseMethod
+from wiimocapd.model.smoothing import CausalLowPass, ZeroPhaseLowPass
+from wiimocapd.sensors.layout import SensorLayout
+
+if TYPE_CHECKING:
+    from wiimocapd.database import Database
+
+__all__ = ["DEFAULT_METHOD", "MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep",
+           "StreamingEstimator", "frame_availability", "load_pose_model", "train_model"]
+
+MODEL_FORMAT = "wiimocapd.pose_model"
+MODEL_VERSION = 1
+#: A sensor held for longer than this many 60 Hz ticks (0.25 s) counts as unavailable.
+STALE_TICKS = 15
+Progress = Callable[[int, int, str], None]
+
+
+def frame_availability(connected: NDArray[np.bool_], ticks_since_fresh: NDArray[np.integer],
+                       stale_ticks: int = STALE_TICKS) -> NDArray[np.bool_]:
+    """Availability of each sensor from a ``SensorFrame``'s ``connected`` and
+    ``ticks_since_fresh`` (arrays of any matching shape): connected and fresh within
+    ``stale_ticks`` ticks. Short holds (a lost report or two) keep the sensor available."""
+    return np.asarray(connected, dtype=bool) & (np.asarray(ticks_since_fresh) <= stale_ticks)
+
+
+@dataclass(frozen=True)
+class StreamStep:
+    """One live estimate: unit quaternions (J, 4), the cluster used (-1 if the method has none),
+    blend weights ``[(cluster, weight), ...]`` when several contribute (None otherwise), and
+    flags such as ``"sensor_missing"`` (some sensor the model uses is unavailable) or
+    ``"no_sensors"`` (none is: the pose is the prior)."""
+
+    quat: NDArray[np.float64]
+    cluster: int
+    blend: list[tuple[int, float]] | None
+    flags: tuple[str, ...]
+
+
+class PoseModel:
+    """A trained pose model (see the module docstring for the input/output contract)."""
+
+    def __init__(self, method: PoseMethod, header: dict[str, Any], reference: NDArray[np.float64],
+                 x_mean: NDArray[np.float64], x_std: NDArray[np.float64]) -> None:
+        self._method = method
+        self.header = header
+        self.method = str(header["method"])
+        js = header["jointset"]
+        self.joint_names: tuple[str, ...] = tuple(js["joints"])
+        self.parents: tuple[int, ...] = tuple(int(p) for p in js["parents"])
+        self.offsets_m = np.asarray(js["offsets_m"], dtype=np.float64)
+        self.layout = SensorLayout.from_json(header["layout"])
+        self.sensor_names: tuple[str, ...] = self.layout.names
+        self.used_sensors: tuple[str, ...] = tuple(header["used_sensors"])
+        self._used_idx = np.array([self.sensor_names.index(s) for s in self.used_sensors])
+        self._cols = self.layout.feature_columns(self.used_sensors)
+        self.reference = reference
+        self.x_mean, self.x_std = x_mean, x_std
+        sm = header["smoothing"]
+        self.cutoff_hz = float(sm["cutoff_hz"])
+        self.filter_order = int(sm["order"])
+        self.rate_hz = float(header.get("rate_hz", 60.0))
+        self.lags = tuple(int(v) for v in header["lags"])
+
+    # -- properties -----------------------------------------------------------------------------
+
+    @property
+    def n_sensors(self) -> int:
+        return len(self.sensor_names)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    # -- batch ----------------------------------------------------------------------------------
+
+    def _check_inputs(self, X: Any, available: Any) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        Xa = np.asarray(X, dtype=np.float64)
+        if Xa.ndim != 2 or Xa.shape[1] != 3 * self.n_sensors:
+            raise ValueError(f"X: expected shape (n, {3 * self.n_sensors}) for sensors "
+                             f"{','.join(self.sensor_names)}, got {Xa.shape}")
+        if available is None:
+            av = np.ones((Xa.shape[0], self.n_sensors), dtype=bool)
+        else:
+            av = np.asarray(available, dtype=bool)
+            if av.shape != (Xa.shape[0], self.n_sensors):
+                raise ValueError(f"available: expected shape ({Xa.shape[0]}, {self.n_sensors}), "
+                                 f"got {av.shape}")
+        av = av & np.isfinite(Xa).reshape(len(Xa), self.n_sensors, 3).all(axis=2)
+        return Xa, av
+
+    def _raw(self, Xa: NDArray[np.float64], av: NDArray[np.bool_]
+             ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
+        """Unsmoothed pose vectors for a sequence; also cluster ids and used-sensor masks."""
+        au = av[:, self._used_idx]
+        Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
+                          np.repeat(au, 3, axis=1))
+        W = Z[F.window_index(len(Z), self.lags)]
+        V, cl = self._method.predict(W, au)
+        return V, cl, au
+
+    def predict(self, X: Any, available: Any = None, smooth: str = "offline") -> NDArray[np.float64]:
+        """Poses (n, J, 4) for a sequence of frames X (n, 3 * n_sensors) in g.
+
+        Parameters
+        ----------
+        X : array (n, 3 * n_sensors)
+            Frames in ``sensor_names`` order (x, y, z per sensor). Non-finite values count as
+            unavailable.
+        available : bool array (n, n_sensors), optional
+            False where a sensor is missing (its values are ignored); default all True.
+        smooth : {"offline", "causal", "none"}
+        """
+        if smooth not in ("offline", "causal", "none"):
+            raise ValueError(f'smooth: expected "offline", "causal" or "none", got {smooth!r}')
+        Xa, av = self._check_inputs(X, available)
+        if len(Xa) == 0:
+            return np.zeros((0, self.n_joints, 4))
+        V, _, _ = self._raw(Xa, av)
+        V = self._smooth(V, smooth)
+        return F.decode_poses(V, self.reference)
+
+    def _smooth(self, V: NDArray[np.float64], smooth: str) -> NDArray[np.float64]:
+        if smooth == "none" or self.cutoff_hz <= 0:
+            return V
+        if smooth == "offline":
+            return ZeroPhaseLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
+        return CausalLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
+
+    def predict_clusters(self, X: Any, available: Any = None) -> NDArray[np.int64]:
+        """The cluster (or -1) each frame is mapped with, for diagnostics."""
+        Xa, av = self._check_inputs(X, available)
+        return self._raw(Xa, av)[1]
+
+    # -- streaming ------------------------------------------------------------------------------
+
+    def stream(self) -> StreamingEstimator:
+        """A causal frame-by-frame estimator (own state; one per live stream)."""
+        return StreamingEstimator(self)
+
+    # -- persistence ----------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the model (atomically) as ``.npz`` + JSON header."""
+        arrays = {f"m.{k}": v for k, v in self._method.to_arrays().items()}
+        arrays.update(reference=self.reference, x_mean=self.x_mean, x_std=self.x_std)
+        hdr = dict(self.header)
+        hdr["params"] = self._method.params
+        save_model(path, arrays, hdr)
+
+
+class StreamingEstimator:
+    """Causal, O(1) per frame: a ring buffer of the last standardised frames for the window,
+    the method on one row, and the causal Butterworth state."""
+
+    def __init__(self, model: PoseModel) -> None:
+        self.model = model
+        self._lag_max = max(model.lags)
+        self._lags = np.asarray(model.lags)
+        self._rep3 = np.repeat(np.arange(len(model.used_sensors)), 3)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (window and filter): the next frame starts a new sequence."""
+        self._ring: NDArray[np.float64] | None = None
+        self._pos = 0
+        m = self.model
+        self._filter = (CausalLowPass(m.cutoff_hz, m.rate_hz, m.filter_order)
+                        if m.cutoff_hz > 0 else None)
+
+    def step(self, accel_g: Any, available: Any) -> StreamStep:
+        """Estimate the pose for one frame.
+
+        Parameters
+        ----------
+        accel_g : array (n_sensors, 3)
+            The frame in ``sensor_names`` order, g.
+        available : bool array (n_sensors,)
+        """
+        m = self.model
+        a = np.asarray(accel_g, dtype=np.float64)
+        if a.shape != (m.n_sensors, 3):
+            raise ValueError(f"accel_g: expected shape ({m.n_sensors}, 3), got {a.shape}")
+        av = np.asarray(available, dtype=bool)
+        if av.shape != (m.n_sensors,):
+            raise ValueError(f"available: expected shape ({m.n_sensors},), got {av.shape}")
+        av = av & np.isfinite(a).all(axis=1)
+        au = av[m._used_idx]
+        x = np.nan_to_num(a.reshape(-1)[m._cols])
+        z = (x - m.x_mean) / m.x_std
+        z[~au[self._rep3]] = 0.0
+        L = self._lag_max + 1
+        if self._ring is None:
+            self._ring = np.repeat(z[None], L, axis=0)
+            self._pos = 0
+        else:
+            self._pos = (self._pos + 1) % L
+            self._ring[self._pos] = z
+        W = self._ring[(self._pos - self._lags) % L][None]
+        V, cl = m._method.predict(W, au[None])
+        v = V[0]
+        if self._filter is not None:
+            v = self._filter(v)
+        q = F.decode_poses(v[None], m.reference)[0]
+        flags: tuple[str, ...] = ()
+        if not au.all():
+            flags = ("sensor_missing",) if au.any() else ("sensor_missing", "no_sensors")
+        blend = getattr(m._method, "last_blend", None)
+        return StreamStep(q, int(cl[0]), blend, flags)
+
+
+# -- train / load ---------------------------------------------------------------------------------
+
+
+def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, ...],
+              cutoff_hz: float, order: int, seed: int) -> dict[str, Any]:
+    sk = db.skeleton
+    return {
+        "format": MODEL_FORMAT,
+        "version": MODEL_VERSION,
+        "method": method,
+        "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
+                     "offsets_m": np.asarray(sk.offsets).tolist()},
+        "root_tilt_only": True,
+        "up": list(F.UP),
+        "quat_order": "wxyz",
+        "rate_hz": float(db.rate_hz),
+        "layout": db.layout.to_json(),
+        "sensor_names": list(db.layout.names),
+        "used_sensors": list(used),
+        "profile": db.profile,
+        "database_seed": int(db.seed),
+        "seed": int(seed),
+        "training_clips": [{"name": c.get("name"), "sha256": c.get("sha256"),
+                            "frames": c.get("frames")} for c in db.clips],
+        "lags": list(lags),
+        "smoothing": {"kind": "butterworth", "cutoff_hz": cutoff_hz, "order": order},
+        "trained_at_unix": None,
+    }
+
+
+def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] | None = None,
+                seed: int = 0, progress: Progress | None = None, **params: Any) -> PoseModel:
+    """Fit ``method`` on a database (all its frames) and return the model.
+
+    ``sensors`` restricts the model to some of the layout's sensors (default all). ``params``
+    go to the method, except ``cutoff_hz`` / ``filter_order`` (smoothing; defaults per method).
+    """
+    if method not in METHODS:
+        raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    cls = METHODS[method]
+    used = list(db.layout.names) if not sensors else [s for s in db.layout.names if s in sensors]
+    if sensors:
+        unknown = set(sensors) - set(db.layout.names)
+        if unknown:
+            raise ModelError(f"unknown sensors {sorted(unknown)}; known: "
+                             f"{', '.join(db.layout.names)}")
+    params = dict(params)
+    cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
+    order = int(params.pop("filter_order", 2))
+    est = cls(**params)
+    cols = db.layout.feature_columns(tuple(used))
+    X = np.asarray(db.sensors_g, dtype=np.float64)[:, cols]
+    Q = F.tilt_only(db.quats)
+    ref = F.reference_rotations(Q)
+    Y = F.encode_poses(Q, ref)
+    mu, sd = F.fit_scaler(X)
+    Z = F.standardise(X, mu, sd)
+    clip = np.asarray(db.clip, dtype=np.int64)
+    W = Z[F.window_index(len(Z), est.lags, F.sequence_starts(clip))]
+    rng = np.random.default_rng(seed)
+    est.fit(W, Y, clip, rng, progress)
+    hdr = _hdr_base(db, method, used, est.lags, cutoff, order, seed)
+    hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
+    hdr["params"] = est.params
+    return PoseModel(est, hdr, ref, mu, sd)
+
+
+def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
+    """Read a model written by :meth:`PoseModel.save`; any problem raises ModelError naming
+    the file (missing, not an archive, corrupt, wrong format/version, inconsistent arrays)."""
+    name = os.fspath(path)
+    header, arrays = load_model(path, MODEL_FORMAT, (MODEL_VERSION,))
+
+    def bad(msg: str) -> ModelError:
+        return ModelError(f"{name}: {msg}")
+
+    try:
+        method = header["method"]
+        if method not in METHODS:
+            raise bad(f"unknown method {method!r}; this wiimocapd knows {', '.join(METHODS)}")
+        js = header["jointset"]
+        nj = len(js["joints"])
+        if len(js["parents"]) != nj or np.asarray(js["offsets_m"]).shape != (nj, 3):
+            raise bad("joint set: names, parents and offsets disagree")
+        layout = SensorLayout.from_json(header["layout"])
+        used = list(header["used_sensors"])
+        if not used or any(u not in layout.names for u in used):
+            raise bad(f"used_sensors {used} not in the layout {list(layout.names)}")
+        if list(header.get("sensor_names", layout.names)) != list(layout.names):
+            raise bad("sensor_names disagree with the layout")
+        if header.get("root_tilt_only") is not True:
+            raise bad("expected root_tilt_only: true")
+        for k in ("reference", "x_mean", "x_std"):
+            if k not in arrays:
+                raise bad(f"missing array {k!r}")
+        ref = arrays["reference"].astype(np.float64)
+        if ref.shape != (nj, 4):
+            raise bad(f"reference: expected shape ({nj}, 4), got {ref.shape}")
+        d = 3 * len(used)
+        mu, sd = arrays["x_mean"].astype(np.float64), arrays["x_std"].astype(np.float64)
+        if mu.shape != (d,) or sd.shape != (d,) or not np.all(sd > 0):
+            raise bad(f"sensor scaler: expected {d} positive columns")
+        for a in arrays.values():
+            if a.dtype.kind == "f" and not np.isfinite(a).all():
+                raise bad("non-finite values in the model arrays")
+        params = header.get("params")
+        if not isinstance(params, dict):
+            raise bad("header: expected a 'params' object")
+        marr = {k[2:]: v for k, v in arrays.items() if k.startswith("m.")}
+        est = METHODS[method].from_arrays(marr, params, len(used))
+        if tuple(header["lags"]) != tuple(est.lags):
+            raise bad("lags in the header disagree with the method")
+        model = PoseModel(est, header, ref, mu, sd)
+        # a dry run: shapes inside the method must agree with the joint set
+        q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")
+        if q.shape != (2, nj, 4) or not np.isfinite(q).all():
+            raise bad("the method's output does not match the joint set")
+    except ModelError as err:
+        if str(err).startswith(name):
+            raise
+        raise bad(str(err)) from err
+    except (KeyError, TypeError, ValueError, IndexError) as err:
+        raise bad(f"inconsistent model file ({type(err).__name__}: {err})") from err
+    return model
