@@ -29,9 +29,9 @@ def test_build_save_load_round_trip(tmp_path):
     np.testing.assert_allclose(np.linalg.norm(db.quats, axis=-1), 1.0, atol=1e-5)
     assert all(len(c["sha256"]) == 64 for c in db.clips)
     for i, c in enumerate(db.clips):
-        # every 60 Hz frame of the take except frame 0 (recording time 0: no tick yet)
+        # every 60 Hz frame of the take: the recording starts before it (pre-roll)
         take = load_take(MOCAP / CLIPS[i])
-        assert c["frames"] == len(db.clip_frames(i)) == take.n_frames - 1
+        assert c["frames"] == len(db.clip_frames(i)) == take.n_frames
     path = tmp_path / "db.npz"
     db.save(path)
     back = Database.load(path)

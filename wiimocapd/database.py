@@ -28,6 +28,9 @@ from .skeleton.kinematics import Skeleton
 
 DATABASE_FORMAT = "wiimocapd.database"
 RATE_HZ = 60.0
+#: Synthesised recordings start this long before the take (its first pose held), so the
+#: controllers' bring-up (~50 ms) is over and every take frame has fresh sensor data.
+PREROLL_S = 0.25
 Progress = Callable[[int, int, str], None]
 
 
@@ -130,7 +133,8 @@ def pairs_from_synthesis(take: Take, *, layout: SensorLayout, profile: ErrorProf
     Returns the sensor frames (n, 3 * n_sensors), freshness (n, n_sensors) and the take frame
     index of each pair; frames before every sensor has reported once are dropped.
     """
-    result = synthesize_session(take, layout=layout, profile=profile, seed=seed)
+    result = synthesize_session(take, layout=layout, profile=profile, seed=seed,
+                                offset_s=PREROLL_S)
     _, accel, fresh = result.arrays()
     since = np.stack([f.ticks_since_fresh for f in result.frames])
     ti, ri = frames_for_take(result, take.n_frames)
@@ -163,7 +167,8 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
         parts.append((sensors, fresh, take.pose.local_rotations[ti],
                       take.pose.root_position[ti], np.full(len(ti), i, np.int32)))
         clips.append({"name": take.name, "source": str(p), "sha256": take.sha256,
-                      "frames": int(len(ti)), "offset_s": 0.0, "seed": clip_seed})
+                      "frames": int(len(ti)), "offset_s": PREROLL_S,
+                      "seed": clip_seed})
     if progress:
         progress(len(paths), len(paths), "done")
     if skeleton is None:

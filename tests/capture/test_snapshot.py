@@ -78,3 +78,20 @@ def test_disconnect_flags_but_holds():
 def test_bad_ranges_length():
     with pytest.raises(ValueError, match="expected 8 ranges"):
         SnapshotBuffer(ranges_g=(1.0,))
+
+
+def test_nunchuk_garbage_within_range_caught_as_spike():
+    # garbage Nunchuk bytes read up to ~2.5 g, inside its range: the tighter jump catches them
+    buf = SnapshotBuffer()
+    assert buf.kinds[:2] == ("remote", "nunchuk")
+    buf.add(1, 0.00, (0.0, 1.0, 0.0))
+    buf.add(1, 0.01, (-2.4, 1.0, 2.5))
+    buf.add(1, 0.02, (0.1, 1.0, 0.0))
+    f = buf.take(1 / 60)
+    assert buf.spikes.isolated[1] == 1
+    np.testing.assert_allclose(f.accel_g[1], [0.05, 1.0, 0.0])
+
+
+def test_kinds_follow_names_not_positions():
+    buf = SnapshotBuffer(("thigh_r", "shin_r"))
+    assert buf.kinds == ("nunchuk", "remote")

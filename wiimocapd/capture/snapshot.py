@@ -9,7 +9,7 @@ samples received since the previous snapshot, or the last value held when none c
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,16 +82,49 @@ class SpikeStats:
     isolated: NDArray[np.int64]
 
 
+#: Jump (g, any axis, between consecutive samples) that makes a sample suspect. Garbage bytes land
+#: anywhere in the counts range (about +-4.9 g for the Wii Remote, +-2.5 g for the Nunchuk), so
+#: the Nunchuk needs the tighter threshold; real steps this large are kept (see SpikeFilter).
+REMOTE_JUMP_G = 3.0
+NUNCHUK_JUMP_G = 1.5
+REMOTE_SEGMENTS = ("forearm", "shin", "remote")
+NUNCHUK_SEGMENTS = ("upperarm", "thigh", "nunchuk")
+
+
+def sensor_kind(name: str, index: int) -> str:
+    """"remote" or "nunchuk" from a sensor name (forearm/shin vs upper arm/thigh), else by slot
+    position (even = Wii Remote, as in DEFAULT_SENSOR_NAMES)."""
+    low = name.lower()
+    if any(k in low for k in NUNCHUK_SEGMENTS):
+        return "nunchuk"
+    if any(k in low for k in REMOTE_SEGMENTS):
+        return "remote"
+    return "remote" if index % 2 == 0 else "nunchuk"
+
+
 @dataclass
 class _SensorState:
     range_g: float
-    last_good: NDArray[np.float64] | None = None
-    pending: NDArray[np.float64] | None = None  # a suspicious sample waiting for its successor
-    acc_sum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    jump_g: float
+    last_good: tuple[float, float, float] | None = None
+    pending: tuple[float, float, float] | None = None  # a suspect sample awaiting its successor
+    sx: float = 0.0
+    sy: float = 0.0
+    sz: float = 0.0
     acc_n: int = 0
-    held: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    held: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ticks_since_fresh: int = 1 << 30
     connected: bool = False
+
+    def accumulate(self, v: tuple[float, float, float]) -> None:
+        self.sx += v[0]
+        self.sy += v[1]
+        self.sz += v[2]
+        self.acc_n += 1
+
+
+def _jump(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1]), abs(a[2] - b[2]))
 
 
 class SpikeFilter:
@@ -99,39 +132,40 @@ class SpikeFilter:
 
     A sample is *out of range* when any axis exceeds the sensor's physical range; it is replaced
     at once by the last good value (or dropped if there is none yet). A sample that jumps more
-    than ``jump_g`` on some axis from the last good value is *suspect*: it waits for the next
-    sample. If that one is back near the last good value the suspect was an isolated spike and is
-    replaced by the mean of its two neighbours; otherwise it was a real step and both are kept.
-    Normal samples therefore pass with no delay; only a suspect one costs one report period.
+    than the sensor's jump threshold on some axis from the last good value is *suspect*: it
+    waits for the next sample. If that one is back near the last good value the suspect was an
+    isolated spike and is replaced by the mean of its two neighbours; otherwise it was a real
+    step and both are kept. Normal samples pass with no delay; only a suspect one costs one
+    report period. Plain floats, not numpy: this runs for every report.
     """
 
-    def __init__(self, jump_g: float = 3.0) -> None:
-        self.jump_g = jump_g
-
-    def feed(self, state: _SensorState, accel: NDArray[np.float64], stats: SpikeStats,
-             index: int) -> list[NDArray[np.float64]]:
+    @staticmethod
+    def feed(state: _SensorState, v: tuple[float, float, float], stats: SpikeStats,
+             index: int) -> list[tuple[float, float, float]]:
         """Push one sample; return the samples (0, 1 or 2) that are now final."""
-        if not np.all(np.isfinite(accel)) or np.any(np.abs(accel) > state.range_g):
+        r = state.range_g
+        if not (abs(v[0]) <= r and abs(v[1]) <= r and abs(v[2]) <= r):  # also catches NaN
             stats.out_of_range[index] += 1
             if state.pending is not None:  # the suspect's successor is garbage: keep the suspect
                 suspect, state.pending = state.pending, None
                 state.last_good = suspect
                 return [suspect]
-            return [] if state.last_good is None else [state.last_good.copy()]
+            return [] if state.last_good is None else [state.last_good]
+        before = state.last_good
         if state.pending is not None:
             suspect, state.pending = state.pending, None
-            before = state.last_good
             assert before is not None
-            state.last_good = accel
-            if np.max(np.abs(accel - before)) <= self.jump_g / 2:
+            state.last_good = v
+            if _jump(v, before) <= state.jump_g / 2:
                 stats.isolated[index] += 1  # back where it was: the suspect was a lone spike
-                return [(before + accel) / 2, accel]
-            return [suspect, accel]  # a real step: keep both
-        if state.last_good is not None and np.max(np.abs(accel - state.last_good)) > self.jump_g:
-            state.pending = accel
+                mid = ((before[0] + v[0]) / 2, (before[1] + v[1]) / 2, (before[2] + v[2]) / 2)
+                return [mid, v]
+            return [suspect, v]  # a real step: keep both
+        if before is not None and _jump(v, before) > state.jump_g:
+            state.pending = v
             return []
-        state.last_good = accel
-        return [accel]
+        state.last_good = v
+        return [v]
 
 
 class SnapshotBuffer:
@@ -141,23 +175,32 @@ class SnapshotBuffer:
     ----------
     sensor_names : tuple of str
         Frame order of the sensors.
-    ranges_g : sequence of float, optional
-        Physical range per sensor; default alternates Wii Remote / Nunchuk as in
-        :data:`DEFAULT_SENSOR_NAMES`.
-    jump_g : float
-        Spike threshold of :class:`SpikeFilter`.
+    kinds : sequence of {"remote", "nunchuk"}, optional
+        Device of each sensor (sets its range and spike threshold); default from the names
+        (:func:`sensor_kind`).
+    ranges_g, jumps_g : sequence of float, optional
+        Override the physical range / spike jump per sensor.
     """
 
     def __init__(self, sensor_names: tuple[str, ...] = DEFAULT_SENSOR_NAMES,
-                 ranges_g: tuple[float, ...] | None = None, jump_g: float = 3.0) -> None:
+                 ranges_g: tuple[float, ...] | None = None, *,
+                 kinds: tuple[str, ...] | None = None,
+                 jumps_g: tuple[float, ...] | None = None) -> None:
         self.sensor_names = tuple(sensor_names)
         n = len(self.sensor_names)
+        if kinds is None:
+            kinds = tuple(sensor_kind(name, i) for i, name in enumerate(self.sensor_names))
+        if len(kinds) != n:
+            raise ValueError(f"expected {n} kinds, got {len(kinds)}")
+        self.kinds = tuple(kinds)
         if ranges_g is None:
-            ranges_g = tuple(REMOTE_RANGE_G if i % 2 == 0 else NUNCHUK_RANGE_G for i in range(n))
-        if len(ranges_g) != n:
+            ranges_g = tuple(REMOTE_RANGE_G if k == "remote" else NUNCHUK_RANGE_G for k in kinds)
+        if jumps_g is None:
+            jumps_g = tuple(REMOTE_JUMP_G if k == "remote" else NUNCHUK_JUMP_G for k in kinds)
+        if len(ranges_g) != n or len(jumps_g) != n:
             raise ValueError(f"expected {n} ranges, got {len(ranges_g)}")
-        self._states = [_SensorState(range_g=float(r)) for r in ranges_g]
-        self._filter = SpikeFilter(jump_g)
+        self._states = [_SensorState(range_g=float(r), jump_g=float(j))
+                        for r, j in zip(ranges_g, jumps_g)]
         self._lock = threading.Lock()
         self.spikes = SpikeStats(np.zeros(n, np.int64), np.zeros(n, np.int64))
         self.n_ticks = 0
@@ -174,13 +217,12 @@ class SnapshotBuffer:
     def add(self, sensor: int, t: float, accel_g: tuple[float, float, float] | NDArray[np.float64]
             ) -> None:
         """Add one calibrated sample of ``sensor`` that arrived at ``t`` (seconds)."""
-        a = np.asarray(accel_g, dtype=np.float64).reshape(3)
+        v = (float(accel_g[0]), float(accel_g[1]), float(accel_g[2]))
         with self._lock:
             st = self._states[sensor]
             st.connected = True
-            for s in self._filter.feed(st, a, self.spikes, sensor):
-                st.acc_sum += s
-                st.acc_n += 1
+            for s in SpikeFilter.feed(st, v, self.spikes, sensor):
+                st.accumulate(s)
                 if self._newest_t is None or t > self._newest_t:
                     self._newest_t = t
 
@@ -203,9 +245,10 @@ class SnapshotBuffer:
         with self._lock:
             for i, st in enumerate(self._states):
                 if st.acc_n:
-                    st.held = st.acc_sum / st.acc_n
-                    counts[i] = st.acc_n
-                    st.acc_sum = np.zeros(3)
+                    n_i = st.acc_n
+                    st.held = (st.sx / n_i, st.sy / n_i, st.sz / n_i)
+                    counts[i] = n_i
+                    st.sx = st.sy = st.sz = 0.0
                     st.acc_n = 0
                     st.ticks_since_fresh = 0
                     fresh[i] = True

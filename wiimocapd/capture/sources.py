@@ -2,8 +2,9 @@
 
 Every command (``capture``, ``record``, ``inspect``), the benchmark and the tests construct their
 links here, so a replayed file, a simulated rig and the real controllers all go through the same
-:class:`~wiimocapd.capture.link.ControllerLink` + :class:`~wiimocapd.capture.snapshot.SnapshotBuffer`
-wiring, with the sensor order of the configuration (``controllers.sensor_names``).
+:class:`~wiimocapd.capture.link.ControllerLink` +
+:class:`~wiimocapd.capture.snapshot.SnapshotBuffer` wiring, with the sensor order of the
+configuration (``controllers.sensor_names``).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from ..transports.recording import Recording, RecordingWriter, read_recording
 from ..transports.replay import replay_transports
 from ..transports.simulated import AccelSource, SimulatedWiimote
 from .link import ControllerLink
-from .pipeline import DEFAULT_RATE_HZ, SlotSensors, run_timeline
+from .pipeline import SlotSensors, run_timeline
 from .snapshot import SensorFrame, SnapshotBuffer
 
 log = structlog.get_logger("wiimocapd.capture")

@@ -18,7 +18,7 @@ import structlog
 from ..capture import sources
 from ..capture.link import ControllerLink
 from ..capture.pipeline import LiveCapture
-from ..capture.snapshot import SensorFrame
+from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..config import Config, load_config
 from ..errors import WiimocapError
 from ..transports.base import MonotonicClock
@@ -60,7 +60,7 @@ def _frames(args: argparse.Namespace, config: Config
         run = sources.simulated_run(args.seconds if args.seconds is not None else 10.0,
                                     config=config, profile=args.profile)
         return run.frames, run.links, 0.0, None
-    buffer = sources.SnapshotBuffer(config.controllers.sensor_names)
+    buffer = SnapshotBuffer(config.controllers.sensor_names)
     clock = MonotonicClock()
     if args.simulate:
         sims = sources.simulated_controllers(4, clock=clock, profile=args.profile)

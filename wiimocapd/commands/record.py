@@ -19,6 +19,7 @@ import structlog
 from ..capture import sources
 from ..capture.link import ControllerLink
 from ..capture.pipeline import LiveCapture
+from ..capture.snapshot import SnapshotBuffer
 from ..config import load_config
 from ..errors import WiimocapError
 from ..transports.base import MonotonicClock
@@ -69,7 +70,7 @@ def _record_live(args: argparse.Namespace, fileobj: TextIO, out_path: Path, what
     config = sources.default_config() if args.simulate and args.config is None \
         else load_config(args.config)
     clock = MonotonicClock()
-    buffer = sources.SnapshotBuffer(config.controllers.sensor_names)
+    buffer = SnapshotBuffer(config.controllers.sensor_names)
     t0 = clock.now()
     writer = RecordingWriter(fileobj, t0=t0,
                              description=f"wiimocapd record ({what} controllers)")

@@ -62,14 +62,28 @@ def encode_poses(local_rotations: NDArray[np.float64],
 def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
     """(n, 4J) vectors -> (n, J, 4) unit quaternions in the reference's hemisphere.
 
-    A joint whose vector is (numerically) zero falls back to its reference rotation.
+    A joint whose vector is (numerically) zero falls back to its reference rotation. The root
+    (joint 0) is made exactly tilt-only (no rotation about world up), whatever the regressor
+    produced, so the wire format's ``root_tilt_only`` holds.
     """
     v = np.asarray(vectors, dtype=np.float64).reshape(len(vectors), -1, 4)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     ok = n > 1e-9
     q = np.where(ok, v / np.where(ok, n, 1.0), reference[None])
+    q[:, 0] = _strip_heading_y(q[:, 0])
     d = np.sum(q * reference[None], axis=-1, keepdims=True)
     return np.where(d < 0, -q, q)
+
+
+def _strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``remove_heading`` for world up = +Y, inlined for the per-frame path: with the twist
+    h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    n = np.sqrt(w * w + y * y)
+    ok = n > 1e-12
+    aw = np.where(ok, w / np.where(ok, n, 1.0), 1.0)
+    ay = np.where(ok, -y / np.where(ok, n, 1.0), 0.0)
+    return np.stack([aw * w - ay * y, aw * x + ay * z, np.zeros_like(w), aw * z - ay * x], axis=1)
 
 
 def fit_scaler(X: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

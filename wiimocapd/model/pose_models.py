@@ -62,6 +62,10 @@ class PoseMethod:
 
     name: ClassVar[str] = ""
     lags: tuple[int, ...] = (0,)
+    #: default low-pass cutoff of the runtime smoothing for this method (0 = none)
+    default_cutoff_hz: ClassVar[float] = 6.0
+    #: blend weights of the last predict call, for ``StreamStep.blend`` (None: no blending)
+    last_blend: list[tuple[int, float]] | None = None
 
     def __init__(self, **params: Any) -> None:
         unknown = set(params) - set(self.defaults())
@@ -252,8 +256,373 @@ class KNNPose(PoseMethod):
         return est
 
 
-for _cls in (MeanPose, RidgePose, KNNPose):
-    _cls.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
-MeanPose.default_cutoff_hz = 0.0  # type: ignore[attr-defined]
 
-METHODS: dict[str, type[PoseMethod]] = {"mean": MeanPose, "ridge": RidgePose, "knn": KNNPose}
+# ---------------------------------------------------------------------------------------------
+
+
+class Xie2008(PoseMethod):
+    """The paper's local model [XIE §5], faithfully, with the choices it leaves open:
+
+    - **Clustering**: ``MDLGaussianMixture`` (Bouman's gmcluster, MDL order selection) on the
+      72-D pose vectors with **diagonal** covariances: with full ones Bouman's own parameter cap
+      (fewer than N·M/2 parameters) limits the start order far below the paper's 81 clusters and
+      MDL then keeps only a handful. Start order ``max_clusters=100`` (diagonal cap at ~4.7k
+      frames is > 1,000, so it is not binding). gmcluster's merge search costs O(K0³) and ~77 s
+      on 5,000 frames, so it runs on every ``subsample``-th training frame (default 4: 60 Hz
+      → 15 Hz, ~4.6k frames for our 48 training clips, the size of the paper's 5,082-frame
+      database); all training frames are then assigned to their maximum-posterior cluster (the
+      paper's one-to-one mapping of sensor frames to pose clusters). Clusters left with fewer
+      than ``min_frames`` frames are merged into the nearest cluster (by sensor mean).
+    - **PCA** per cluster keeping ``variance`` (99 %) of the pose variance (paper: 72 → 7).
+    - **RBF** per cluster (``GaussianRBF``): Gaussian kernels on the cluster's standardised
+      sensor frames (at most ``max_centres``, farthest-point subset), dynamic width σ_j =
+      ``sigma_scale`` × mean distance to the ``k_sigma`` nearest other centres, relative ridge
+      ``ridge``, intercept = the cluster's mean coefficients (0).
+    - **Classification**: nearest cluster mean in (standardised) sensor space; with missing
+      sensors the distance uses the available columns and the missing ones are filled in with
+      that cluster's sensor mean before the RBF.
+    - Low-pass smoothing is the runtime's (zero-phase offline, causal live).
+    """
+
+    name = "xie2008"
+
+    @classmethod
+    def defaults(cls):  # type: ignore[no-untyped-def]
+        return {"max_clusters": 100, "subsample": 4, "alpha": 0.1, "variance": 0.99,
+                "k_sigma": 5, "sigma_scale": 1.0, "ridge": 1e-3, "max_centres": 300,
+                "min_frames": 10}
+
+    def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
+        import warnings
+
+        p = self.params
+        Z = W[:, 0]
+        sub = np.arange(0, len(Y), int(p["subsample"]))
+        if progress:
+            progress(0, 3, f"gmcluster on {len(sub)} frames from {p['max_clusters']} clusters")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gmm = MDLGaussianMixture(max_clusters=int(p["max_clusters"]),
+                                     covariance_type="diagonal", alpha=float(p["alpha"])
+                                     ).fit(Y[sub])
+        self.gmm_k_ = int(gmm.n_clusters_)
+        self.gmm_start_ = int(gmm.start_clusters_)
+        labels = np.asarray(gmm.predict(Y))
+        ks = [k for k in range(gmm.n_clusters_) if np.count_nonzero(labels == k) >= 1]
+        means = np.stack([Z[labels == k].mean(axis=0) for k in ks])
+        counts = np.array([np.count_nonzero(labels == k) for k in ks])
+        small = counts < int(p["min_frames"])
+        if small.any() and (~small).any():
+            big = np.nonzero(~small)[0]
+            for j in np.nonzero(small)[0]:
+                tgt = big[np.argmin(np.linalg.norm(means[big] - means[j], axis=1))]
+                labels[labels == ks[j]] = ks[tgt]
+            ks = [ks[j] for j in big]
+        remap = {k: i for i, k in enumerate(ks)}
+        lab = np.array([remap[k] for k in labels])
+        if progress:
+            progress(1, 3, f"{len(ks)} clusters (MDL chose {self.gmm_k_}): PCA + RBF per cluster")
+        self.labels_ = lab
+        self.pcas_: list[PCA] = []
+        self.rbfs_: list[GaussianRBF | None] = []
+        cm = []
+        for i in range(len(ks)):
+            rows = lab == i
+            pca = PCA(variance=float(p["variance"])).fit(Y[rows])
+            self.pcas_.append(pca)
+            cm.append(Z[rows].mean(axis=0))
+            if pca.n_components_ == 0 or rows.sum() < 2:
+                self.rbfs_.append(None)
+                continue
+            rbf = GaussianRBF(k_sigma=int(p["k_sigma"]), sigma_scale=float(p["sigma_scale"]),
+                              ridge=float(p["ridge"]), max_centres=int(p["max_centres"]),
+                              random_state=int(rng.integers(1 << 31)))
+            self.rbfs_.append(rbf.fit(Z[rows], pca.transform(Y[rows])))
+        self.sensor_means_ = np.stack(cm)
+        if progress:
+            progress(2, 3, "done")
+        return self
+
+    @property
+    def n_clusters(self) -> int:
+        return len(self.pcas_)
+
+    def _map(self, k: int, Z: NDArray[np.float64]) -> NDArray[np.float64]:
+        pca, rbf = self.pcas_[k], self.rbfs_[k]
+        if rbf is None:
+            return np.broadcast_to(pca.mean_, (len(Z), pca.mean_.shape[0])).copy()
+        return pca.inverse_transform(rbf.predict(Z))
+
+    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+        Z = W[:, 0]
+        n = len(Z)
+        out = np.empty((n, self.pcas_[0].mean_.shape[0]))
+        cl = np.empty(n, dtype=np.int64)
+        for key, rows in _groups(avail):
+            cols = np.repeat(np.asarray(key, bool), 3)
+            Zg = Z[rows]
+            d = ((Zg[:, None, cols] - self.sensor_means_[None, :, cols]) ** 2).sum(axis=2)
+            k = np.argmin(d, axis=1)
+            cl[rows] = k
+            if not cols.all():
+                Zg = np.where(cols, Zg, self.sensor_means_[k])
+            for kk in np.unique(k):
+                r = k == kk
+                out[rows[r]] = self._map(int(kk), Zg[r])
+        self.last_blend = None
+        return out, cl
+
+    def to_arrays(self):  # type: ignore[no-untyped-def]
+        a: dict[str, NDArray[Any]] = {"sensor_means": self.sensor_means_,
+                                      "gmm": np.array([self.gmm_k_, self.gmm_start_])}
+        for i, (pca, rbf) in enumerate(zip(self.pcas_, self.rbfs_)):
+            for k, v in pca.to_arrays().items():
+                a[f"c{i}.pca.{k}"] = v
+            if rbf is not None:
+                for k, v in rbf.to_arrays().items():
+                    a[f"c{i}.rbf.{k}"] = v
+        return a
+
+    @classmethod
+    def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
+        sm, g = _need(arrays, cls.name, "sensor_means", "gmm")
+        if sm.ndim != 2 or sm.shape[1] != 3 * n_sensors:
+            raise ModelError(f"xie2008: sensor means do not fit {n_sensors} sensors")
+        est = cls(**params)
+        est.sensor_means_ = sm.astype(np.float64)
+        est.gmm_k_, est.gmm_start_ = int(g[0]), int(g[1])
+        est.pcas_, est.rbfs_ = [], []
+        p = est.params
+        for i in range(len(sm)):
+            pa = {k.split(".", 2)[2]: v for k, v in arrays.items() if k.startswith(f"c{i}.pca.")}
+            ra = {k.split(".", 2)[2]: v for k, v in arrays.items() if k.startswith(f"c{i}.rbf.")}
+            pca = PCA.from_arrays(pa, {"variance": p["variance"], "max_components": None})
+            est.pcas_.append(pca)
+            if ra:
+                rbf = GaussianRBF.from_arrays(ra, {
+                    "k_sigma": p["k_sigma"], "sigma_scale": p["sigma_scale"], "ridge": p["ridge"],
+                    "max_centres": p["max_centres"], "random_state": 0, "fit_intercept": True})
+                if rbf.n_features_in_ != 3 * n_sensors or rbf.n_targets_ != pca.n_components_:
+                    raise ModelError(f"xie2008: cluster {i}: RBF and PCA shapes disagree")
+                est.rbfs_.append(rbf)
+            else:
+                est.rbfs_.append(None)
+        return est
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class _MLP:
+    """A small ReLU multilayer perceptron, trained with Adam on mean squared error (numpy).
+
+    Inference is three matrix-vector products per frame with precomputed weights.
+    """
+
+    def __init__(self, Ws: list[NDArray[np.float64]], bs: list[NDArray[np.float64]]) -> None:
+        self.Ws, self.bs = Ws, bs
+
+    @classmethod
+    def train(cls, X: NDArray[np.float64], Y: NDArray[np.float64], hidden: tuple[int, ...],
+              epochs: int, lr: float, batch: int, weight_decay: float,
+              rng: np.random.Generator, augment: Callable[[NDArray[np.float64],
+                                                           np.random.Generator],
+                                                          NDArray[np.float64]] | None = None,
+              progress: Callable[[int, int], None] | None = None) -> _MLP:
+        sizes = [X.shape[1], *hidden, Y.shape[1]]
+        Ws = [rng.normal(0, np.sqrt(2.0 / a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
+        Ws[-1] *= 0.1
+        bs = [np.zeros(b) for b in sizes[1:]]
+        params = [*Ws, *bs]
+        m1 = [np.zeros_like(p) for p in params]
+        m2 = [np.zeros_like(p) for p in params]
+        b1, b2, eps = 0.9, 0.999, 1e-8
+        n = len(X)
+        steps_per = max(1, n // batch)
+        total = epochs * steps_per
+        t = 0
+        L = len(Ws)
+        for ep in range(epochs):
+            perm = rng.permutation(n)
+            for s in range(steps_per):
+                idx = perm[s * batch:(s + 1) * batch]
+                xb = X[idx]
+                if augment is not None:
+                    xb = augment(xb, rng)
+                yb = Y[idx]
+                hs = [xb]
+                h = xb
+                for i in range(L - 1):
+                    h = np.maximum(h @ Ws[i] + bs[i], 0.0)
+                    hs.append(h)
+                out = h @ Ws[-1] + bs[-1]
+                g = (2.0 / len(idx)) * (out - yb) / yb.shape[1]
+                gW: list[NDArray[np.float64]] = [None] * L  # type: ignore[list-item]
+                gb: list[NDArray[np.float64]] = [None] * L  # type: ignore[list-item]
+                for i in range(L - 1, -1, -1):
+                    gW[i] = hs[i].T @ g + weight_decay * Ws[i]
+                    gb[i] = g.sum(axis=0)
+                    if i:
+                        g = (g @ Ws[i].T) * (hs[i] > 0)
+                t += 1
+                # cosine learning-rate decay to 5 % over the run
+                a = lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * t / total)))
+                corr = np.sqrt(1 - b2**t) / (1 - b1**t)
+                for j, (p, gr) in enumerate(zip(params, [*gW, *gb])):
+                    m1[j] *= b1
+                    m1[j] += (1 - b1) * gr
+                    m2[j] *= b2
+                    m2[j] += (1 - b2) * gr * gr
+                    p -= a * corr * m1[j] / (np.sqrt(m2[j]) + eps)
+            if progress:
+                progress(ep + 1, epochs)
+        return cls(Ws, bs)
+
+    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        h = X
+        for W, b in zip(self.Ws[:-1], self.bs[:-1]):
+            h = h @ W
+            h += b
+            np.maximum(h, 0.0, out=h)
+        return h @ self.Ws[-1] + self.bs[-1]
+
+
+class LimbNet(PoseMethod):
+    """The default model: an ensemble of small MLPs on a causal 0.5 s sensor window.
+
+    Input per frame: the standardised sensors (3 per used sensor) at lags ``lags`` frames
+    (0 … 30, i.e. the last 0.5 s at 60 Hz, causal) plus the per-sensor availability bits.
+    Output: the 72-D hemisphere-aligned pose vector (standardised per column during training).
+    ``n_nets`` networks with different seeds are averaged (an ensemble reduces the variance of
+    single networks; each costs ~15 µs per frame).
+
+    **Missing sensors**: training uses sensor dropout — each sample loses each controller
+    (Wii Remote + Nunchuk) with probability ``p_drop_controller`` and each Nunchuk alone with
+    ``p_drop_nunchuk``, its inputs set to 0 (the training mean) at every lag and its
+    availability bit to 0 — so one network serves every subset; at run time the runtime zeroes
+    unavailable sensors the same way and flags the frame. Gaussian input noise (``noise_sd``,
+    standardised units) regularises against the sensor errors of a new session.
+
+    **No pops**: the network is a continuous function of a window that changes by one frame per
+    step, so consecutive outputs differ only as much as the sensors do; the runtime's causal
+    low-pass removes what jitter remains. There are no cluster switches.
+    """
+
+    name = "limbnet"
+
+    @classmethod
+    def defaults(cls):  # type: ignore[no-untyped-def]
+        return {"lags": [0, 3, 6, 10, 15, 20, 30], "hidden": [256, 256], "n_nets": 3,
+                "epochs": 30, "lr": 2e-3, "batch": 256, "weight_decay": 1e-5,
+                "noise_sd": 0.1, "p_drop_controller": 0.1, "p_drop_nunchuk": 0.03,
+                "target_scale": "global"}
+
+    def __init__(self, **params: Any) -> None:
+        super().__init__(**params)
+        self.lags = tuple(int(v) for v in self.params["lags"])
+
+    def _inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float64]:
+        return np.concatenate([W.reshape(len(W), -1), avail.astype(np.float64)], axis=1)
+
+    def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
+        p = self.params
+        n, L, d = W.shape
+        s = d // 3
+        self.y_mean_ = Y.mean(axis=0)
+        # one scale for every column: the loss stays proportional to the raw squared
+        # quaternion error (~ angle error squared), so still joints are not over-weighted
+        sc = np.sqrt(np.mean(Y.var(axis=0))) if p["target_scale"] == "global" else None
+        self.y_std_ = (np.full(Y.shape[1], max(float(sc), 1e-3)) if sc is not None
+                       else np.maximum(Y.std(axis=0), 1e-3))
+        Ys = (Y - self.y_mean_) / self.y_std_
+        X = self._inputs(W, np.ones((n, s), bool))
+        # controller of each sensor: slot pairs in layout order (remote, nunchuk) -> sensor//2
+        ctrl = np.arange(s) // 2
+        nunchuk = (np.arange(s) % 2) == 1
+        n_ctrl = int(ctrl.max()) + 1
+        pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
+
+        def augment(xb: NDArray[np.float64], r: np.random.Generator) -> NDArray[np.float64]:
+            xb = xb.copy()
+            m = len(xb)
+            xb[:, : L * d] += r.normal(0.0, sd, (m, L * d))
+            drop = (r.random((m, n_ctrl)) < pc)[:, ctrl] | ((r.random((m, s)) < pn) & nunchuk)
+            keep = ~drop
+            xb[:, : L * d] *= np.tile(np.repeat(keep, 3, axis=1), (1, L))
+            xb[:, L * d:] = keep
+            return xb
+
+        self.nets_: list[_MLP] = []
+        k = int(p["n_nets"])
+        for i in range(k):
+            def prog(e: int, E: int, i: int = i) -> None:
+                if progress:
+                    progress(i * E + e - 1, k * E, f"net {i + 1}/{k} epoch {e}/{E}")
+            self.nets_.append(_MLP.train(X, Ys, tuple(p["hidden"]), int(p["epochs"]),
+                                         float(p["lr"]), int(p["batch"]),
+                                         float(p["weight_decay"]), rng, augment, prog))
+        # weights are stored as float32: round now so save -> load predicts identically
+        for net in self.nets_:
+            net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
+            net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
+        self._fold()
+        return self
+
+    def _fold(self) -> None:
+        """Fold the output de-standardisation into the last layers (fewer ops per frame)."""
+        self._nets = []
+        k = len(self.nets_)
+        for net in self.nets_:
+            Ws = [*net.Ws[:-1], net.Ws[-1] * self.y_std_ / k]
+            bs = [*net.bs[:-1], net.bs[-1] * self.y_std_ / k]
+            self._nets.append(_MLP(Ws, bs))
+
+    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+        X = self._inputs(W, avail)
+        out = self.y_mean_ + self._nets[0](X)
+        for net in self._nets[1:]:
+            out += net(X)
+        self.last_blend = None
+        return out, np.full(len(X), -1)
+
+    def to_arrays(self):  # type: ignore[no-untyped-def]
+        a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
+        for i, net in enumerate(self.nets_):
+            for j, (Wm, b) in enumerate(zip(net.Ws, net.bs)):
+                a[f"n{i}.W{j}"] = Wm.astype(np.float32)
+                a[f"n{i}.b{j}"] = b.astype(np.float32)
+        return a
+
+    @classmethod
+    def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
+        ym, ys = _need(arrays, cls.name, "y_mean", "y_std")
+        est = cls(**params)
+        est.y_mean_, est.y_std_ = ym.astype(np.float64), ys.astype(np.float64)
+        nl = len(est.params["hidden"]) + 1
+        est.nets_ = []
+        for i in range(int(est.params["n_nets"])):
+            Ws, bs = [], []
+            for j in range(nl):
+                Wm, b = _need(arrays, cls.name, f"n{i}.W{j}", f"n{i}.b{j}")
+                Ws.append(Wm.astype(np.float64))
+                bs.append(b.astype(np.float64))
+            if Ws[0].shape[0] != len(est.lags) * 3 * n_sensors + n_sensors:
+                raise ModelError(f"limbnet: network {i} does not fit {n_sensors} sensors")
+            for j in range(1, nl):
+                if Ws[j].shape[0] != Ws[j - 1].shape[1] or bs[j].shape[0] != Ws[j].shape[1]:
+                    raise ModelError(f"limbnet: network {i} layer {j} shapes disagree")
+            if Ws[-1].shape[1] != ym.shape[0]:
+                raise ModelError(f"limbnet: network {i} output does not fit the pose size")
+            est.nets_.append(_MLP(Ws, bs))
+        est._fold()
+        return est
+
+
+MeanPose.default_cutoff_hz = 0.0  # type: ignore[attr-defined]
+RidgePose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
+KNNPose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
+Xie2008.default_cutoff_hz = 3.0  # type: ignore[attr-defined]
+LimbNet.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
+
+METHODS: dict[str, type[PoseMethod]] = {
+    "limbnet": LimbNet, "xie2008": Xie2008, "mean": MeanPose, "ridge": RidgePose, "knn": KNNPose}

@@ -36,6 +36,7 @@ from wiimocapd.model.io import load_model, save_model
 from wiimocapd.model.pose_models import DEFAULT_METHOD, METHODS, PoseMethod
 from wiimocapd.model.smoothing import CausalLowPass, ZeroPhaseLowPass
 from wiimocapd.sensors.layout import SensorLayout
+from wiimocapd.skeleton.kinematics import Skeleton
 
 if TYPE_CHECKING:
     from wiimocapd.database import Database
@@ -89,6 +90,8 @@ class PoseModel:
         self._used_idx = np.array([self.sensor_names.index(s) for s in self.used_sensors])
         self._cols = self.layout.feature_columns(self.used_sensors)
         self.reference = reference
+        #: mean training pose vector, used while no sensor the model uses is available
+        self.prior = F.encode_poses(reference[None], reference)[0]
         self.x_mean, self.x_std = x_mean, x_std
         sm = header["smoothing"]
         self.cutoff_hz = float(sm["cutoff_hz"])
@@ -105,6 +108,15 @@ class PoseModel:
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
+
+    def skeleton(self) -> Skeleton:
+        """The joint-set skeleton (metres) the model was trained on, for FK and BVH export."""
+        js = self.header["jointset"]
+        ends = js.get("end_sites_m") or [None] * self.n_joints
+        return Skeleton(self.joint_names, self.parents, self.offsets_m,
+                        np.asarray(js.get("rest_rotations") or np.tile([1.0, 0, 0, 0],
+                                                                      (self.n_joints, 1))),
+                        tuple(None if e is None else np.asarray(e, float) for e in ends))
 
     # -- batch ----------------------------------------------------------------------------------
 
@@ -130,7 +142,15 @@ class PoseModel:
         Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
                           np.repeat(au, 3, axis=1))
         W = Z[F.window_index(len(Z), self.lags)]
-        V, cl = self._method.predict(W, au)
+        some = au.any(axis=1)
+        if some.all():
+            V, cl = self._method.predict(W, au)
+            return V, cl, au
+        # frames without any used sensor (before the controllers report): the prior pose
+        V = np.tile(self.prior, (len(Z), 1))
+        cl = np.full(len(Z), -1, dtype=np.int64)
+        if some.any():
+            V[some], cl[some] = self._method.predict(W[some], au[some])
         return V, cl, au
 
     def predict(self, X: Any, available: Any = None, smooth: str = "offline") -> NDArray[np.float64]:
@@ -231,8 +251,11 @@ class StreamingEstimator:
             self._pos = (self._pos + 1) % L
             self._ring[self._pos] = z
         W = self._ring[(self._pos - self._lags) % L][None]
-        V, cl = m._method.predict(W, au[None])
-        v = V[0]
+        if au.any():
+            V, cl = m._method.predict(W, au[None])
+            v, c = V[0], int(cl[0])
+        else:
+            v, c = m.prior.copy(), -1
         if self._filter is not None:
             v = self._filter(v)
         q = F.decode_poses(v[None], m.reference)[0]
@@ -240,7 +263,7 @@ class StreamingEstimator:
         if not au.all():
             flags = ("sensor_missing",) if au.any() else ("sensor_missing", "no_sensors")
         blend = getattr(m._method, "last_blend", None)
-        return StreamStep(q, int(cl[0]), blend, flags)
+        return StreamStep(q, c, blend, flags)
 
 
 # -- train / load ---------------------------------------------------------------------------------
@@ -254,7 +277,10 @@ def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, .
         "version": MODEL_VERSION,
         "method": method,
         "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
-                     "offsets_m": np.asarray(sk.offsets).tolist()},
+                     "offsets_m": np.asarray(sk.offsets).tolist(),
+                     "rest_rotations": np.asarray(sk.rest_rotations).tolist(),
+                     "end_sites_m": [None if e is None else np.asarray(e).tolist()
+                                     for e in sk.end_sites]},
         "root_tilt_only": True,
         "up": list(F.UP),
         "quat_order": "wxyz",
@@ -356,6 +382,7 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
         if tuple(header["lags"]) != tuple(est.lags):
             raise bad("lags in the header disagree with the method")
         model = PoseModel(est, header, ref, mu, sd)
+        model.skeleton()
         # a dry run: shapes inside the method must agree with the joint set
         q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")
         if q.shape != (2, nj, 4) or not np.isfinite(q).all():

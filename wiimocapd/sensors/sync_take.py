@@ -24,8 +24,7 @@ RATE_HZ = 60.0
 def replay_frames(recording: Recording, layout: SensorLayout = DEFAULT_LAYOUT
                   ) -> list[SensorFrame]:
     """All 60 Hz frames of a recording, replayed as fast as possible (device index = slot)."""
-    buffer = SnapshotBuffer(layout.names, tuple(
-        3.8 if s.kind == "remote" else 2.6 for s in layout.sensors))
+    buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
     links = []
     for slot, tr in enumerate(replay_transports(recording)):
         r_idx = next((i for i, s in enumerate(layout.sensors)

@@ -116,8 +116,7 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
     true_track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout)
     f_true = true_track.specific_force_g(take.times)
     sources = _accel_sources(f_grid, t0_grid, layout, profile, errs, rng, offset_s)
-    buffer = SnapshotBuffer(layout.names, tuple(
-        3.8 if s.kind == "remote" else 2.6 for s in layout.sensors))
+    buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
     writer = (RecordingWriter(out, t0=0.0, description=f"synthesised from {take.name}")
               if out else None)
     for c in comments:

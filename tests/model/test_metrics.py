@@ -1,0 +1,84 @@
+"""Metrics on hand-made cases with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wiimocapd.model import metrics
+from wiimocapd.skeleton import quat
+from wiimocapd.skeleton.jointset import JOINTS_18
+from wiimocapd.skeleton.kinematics import Skeleton
+
+
+def _skeleton() -> Skeleton:
+    offs = np.tile([0.0, 0.2, 0.0], (18, 1))
+    return Skeleton(JOINTS_18.joints, JOINTS_18.parents, offs)
+
+
+def _motion(n: int = 240, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 60.0
+    axes = rng.normal(size=(18, 3))
+    ang = 0.5 * np.sin(2 * np.pi * 0.7 * t[:, None] + rng.uniform(0, 6, 18))
+    return quat.from_axis_angle(np.broadcast_to(axes, (n, 18, 3)), ang)
+
+
+def test_identical_is_zero():
+    q = _motion()
+    m = metrics.clip_metrics(_skeleton(), q, q)
+    assert m["frames"] == 240
+    for k in ("angle_err_deg", "rms_eq4_rad", "pos_err_cm", "lag_ms"):
+        assert m[k] == pytest.approx(0.0, abs=1e-6), k
+    assert m["jitter_ratio"] == pytest.approx(1.0)
+    assert set(metrics.METRIC_KEYS) <= set(m)
+
+
+def test_constant_rotation_offset_gives_that_angle():
+    q = _motion()
+    off = quat.from_axis_angle([1.0, 0.0, 0.0], np.radians(10.0))
+    est = q.copy()
+    est[:, 1:] = quat.multiply(q[:, 1:], off)  # every joint but the root (heading is removed)
+    err = metrics.angle_errors_deg(est, q)
+    assert err[:, 1:].mean() == pytest.approx(10.0, abs=1e-6)
+    assert err[:, 0].max() == pytest.approx(0.0, abs=1e-6)
+    assert metrics.angle_errors_deg(-est, q)[:, 1:].mean() == pytest.approx(10.0, abs=1e-6)
+
+
+def test_root_heading_is_ignored():
+    q = _motion()
+    est = q.copy()
+    est[:, 0] = quat.multiply(quat.from_axis_angle([0, 1, 0], 1.3), q[:, 0])
+    assert metrics.angle_errors_deg(est, q).max() == pytest.approx(0.0, abs=1e-6)
+    assert metrics.position_error_cm(_skeleton(), est, q) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_eq4_wraps_angles():
+    a = quat.from_euler([[np.radians(179.0), 0, 0]], "ZXY")
+    b = quat.from_euler([[np.radians(-179.0), 0, 0]], "ZXY")
+    qa = np.tile(quat.identity(), (1, 18, 1))
+    qb = qa.copy()
+    qa[:, 5], qb[:, 5] = a, b
+    want = np.sqrt(np.radians(2.0) ** 2 / 54)
+    assert metrics.rms_eq4_rad(qa, qb) == pytest.approx(want, rel=1e-6)
+
+
+def test_lag_of_a_delayed_estimate():
+    q = _motion(n=400)
+    late = np.concatenate([np.repeat(q[:1], 6, axis=0), q[:-6]])  # 6 frames = 100 ms late
+    assert metrics.lag_ms(late, q) == pytest.approx(100.0)
+    early = np.concatenate([q[6:], np.repeat(q[-1:], 6, axis=0)])
+    assert metrics.lag_ms(early, q) == pytest.approx(-100.0)
+
+
+def test_jitter_ratio_grows_with_noise():
+    q = _motion()
+    noisy = quat.normalize(q + np.random.default_rng(1).normal(0, 0.01, q.shape))
+    assert metrics.jitter_ratio(_skeleton(), noisy, q) > 3.0
+
+
+def test_summarise_is_frame_weighted():
+    rows = [{k: 1.0 for k in metrics.METRIC_KEYS} | {"frames": 10},
+            {k: 4.0 for k in metrics.METRIC_KEYS} | {"frames": 30}]
+    s = metrics.summarise(rows)
+    assert s["frames"] == 40 and s["angle_err_deg"] == pytest.approx(3.25)

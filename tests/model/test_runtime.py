@@ -1,0 +1,144 @@
+"""The runtime API the daemon uses: save/load, stream == causal predict, missing sensors, errors."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from wiimocapd.errors import ModelError
+from wiimocapd.model.io import HEADER_KEY
+from wiimocapd.model.runtime import (
+    PoseModel,
+    StreamStep,
+    frame_availability,
+    load_pose_model,
+    train_model,
+)
+
+FAST = {
+    "limbnet": {"n_nets": 2, "epochs": 3, "hidden": [16]},
+    "xie2008": {"max_clusters": 4, "subsample": 3, "max_centres": 30},
+    "mean": {}, "ridge": {}, "knn": {},
+}
+
+
+@pytest.fixture(scope="module")
+def db(make_synthetic_db):
+    return make_synthetic_db(n_clips=3, frames=120, seed=5)
+
+
+@pytest.fixture(scope="module", params=list(FAST))
+def model(request, db):
+    return train_model(db.subset([0, 1]), request.param, **FAST[request.param])
+
+
+def test_api_attributes(model):
+    assert isinstance(model, PoseModel)
+    assert model.sensor_names == ("forearm_l", "upperarm_l", "forearm_r", "upperarm_r",
+                                  "shin_l", "thigh_l", "shin_r", "thigh_r")
+    assert len(model.joint_names) == 18 and model.parents[0] == -1
+    assert model.offsets_m.shape == (18, 3)
+    assert model.header["root_tilt_only"] is True
+    assert model.header["format"] == "wiimocapd.pose_model"
+    assert model.header["training_clips"][0]["sha256"]
+
+
+def test_save_load_identical_predictions(model, db, tmp_path):
+    path = tmp_path / "m.npz"
+    model.save(path)
+    loaded = load_pose_model(path)
+    X = db.sensors_g[db.clip_frames(2)]
+    for smooth in ("offline", "causal", "none"):
+        np.testing.assert_array_equal(model.predict(X, smooth=smooth),
+                                      loaded.predict(X, smooth=smooth))
+    assert loaded.method == model.method
+
+
+def test_stream_equals_causal_predict(model, db):
+    X = db.sensors_g[db.clip_frames(2)].astype(np.float64)
+    av = np.ones((len(X), 8), bool)
+    av[40:70, 4:6] = False  # a controller drops out for half a second
+    want = model.predict(X, av, smooth="causal")
+    st = model.stream()
+    got = []
+    for i in range(len(X)):
+        step = st.step(X[i].reshape(8, 3), av[i])
+        assert isinstance(step, StreamStep)
+        got.append(step.quat)
+        assert ("sensor_missing" in step.flags) == (not av[i].all())
+    np.testing.assert_allclose(np.stack(got), want, atol=1e-9)
+    st.reset()
+    again = np.stack([st.step(X[i].reshape(8, 3), av[i]).quat for i in range(5)])
+    np.testing.assert_allclose(again, want[:5], atol=1e-9)
+
+
+def test_missing_sensors_still_unit_quaternions(model, db):
+    X = db.sensors_g[:60]
+    for missing in ([0, 1], [0, 1, 2, 3], list(range(8))):
+        av = np.ones((60, 8), bool)
+        av[:, missing] = False
+        X2 = np.array(X, dtype=float)
+        X2[:, [3 * m + k for m in missing for k in range(3)]] = 99.0  # held garbage is ignored
+        q = model.predict(X2, av)
+        np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-9)
+        np.testing.assert_allclose(q, model.predict(np.asarray(X, float), av), atol=1e-12)
+    step = model.stream().step(np.zeros((8, 3)), np.zeros(8, bool))
+    assert step.flags == ("sensor_missing", "no_sensors")
+    np.testing.assert_allclose(np.linalg.norm(step.quat, axis=-1), 1.0, atol=1e-9)
+
+
+def test_frame_availability():
+    av = frame_availability(np.array([True, True, False]), np.array([0, 100, 0]))
+    assert av.tolist() == [True, False, False]
+
+
+def test_input_shapes_checked(model):
+    with pytest.raises(ValueError, match="expected shape"):
+        model.predict(np.zeros((3, 20)))
+    with pytest.raises(ValueError, match="accel_g"):
+        model.stream().step(np.zeros((7, 3)), np.ones(7, bool))
+
+
+def _rewrite(src, dst, header_fn=None, drop=None):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if drop and item.filename == drop:
+                continue
+            if header_fn and item.filename == f"{HEADER_KEY}.npy":
+                arr = np.lib.format.read_array(__import__("io").BytesIO(data))
+                hdr = header_fn(json.loads(arr.tobytes().decode()))
+                buf = __import__("io").BytesIO()
+                np.lib.format.write_array(buf, np.frombuffer(json.dumps(hdr).encode(), np.uint8))
+                data = buf.getvalue()
+            zout.writestr(item, data)
+
+
+def test_corrupt_and_mismatched_files_refused(db, tmp_path):
+    m = train_model(db.subset([0]), "knn")
+    good = tmp_path / "good.npz"
+    m.save(good)
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a model at all")
+    cases = [trunc, garbage, tmp_path / "missing.npz"]
+    bad_method = tmp_path / "method.npz"
+    _rewrite(good, bad_method, lambda h: {**h, "method": "magic"})
+    bad_sensors = tmp_path / "sensors.npz"
+    _rewrite(good, bad_sensors, lambda h: {**h, "used_sensors": ["elbow"]})
+    bad_joints = tmp_path / "joints.npz"
+    _rewrite(good, bad_joints, lambda h: {**h, "jointset": {**h["jointset"],
+                                                            "parents": [-1, 0]}})
+    no_arr = tmp_path / "noarr.npz"
+    _rewrite(good, no_arr, drop="m.X.npy")
+    other_fmt = tmp_path / "fmt.npz"
+    _rewrite(good, other_fmt, lambda h: {**h, "format": "wiimocapd.database"})
+    cases += [bad_method, bad_sensors, bad_joints, no_arr, other_fmt]
+    for path in cases:
+        with pytest.raises(ModelError) as err:
+            load_pose_model(path)
+        assert str(path) in str(err.value)

@@ -1,0 +1,109 @@
+"""A controller disappears for 2 s mid-stream and comes back: the daemon keeps streaming.
+
+Runs the real :class:`~wiimocapd.daemon.Daemon` tick loop in a thread over simulated controllers
+on virtual time (``run_timeline`` with device clocks, as ``capture --simulate --fast``), publishing
+over ``inproc://`` to a real SUB socket. Virtual time makes it instant and deterministic.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import numpy as np
+import structlog
+import zmq
+from daemon_support import model_path
+
+from wiimocapd.capture import sources
+from wiimocapd.capture.pipeline import run_timeline
+from wiimocapd.capture.snapshot import SensorFrame, SnapshotBuffer
+from wiimocapd.config import parse_config
+from wiimocapd.daemon import Daemon, FrameSource, load_fitted_model
+from wiimocapd.publish.publisher import Subscriber
+from wiimocapd.sdnotify import Notifier
+from wiimocapd.wiimote.commands import set_leds
+from wiimocapd.wiimote.reports import ReportId
+
+LOST_AT, BACK_AT, END = 3.0, 5.0, 9.0
+
+
+def scripted(frames: Iterator[SensorFrame], sim) -> Iterator[SensorFrame]:
+    """Unplug ``sim`` at LOST_AT and bring it back at BACK_AT (the remote's power button)."""
+    state = "on"
+    for frame in frames:
+        if state == "on" and frame.t >= LOST_AT:
+            sim.disconnect()
+            state = "off"
+        elif state == "off" and frame.t >= BACK_AT:
+            sim.reconnect()
+            state = "back"
+        yield frame
+
+
+def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
+    config = parse_config({"publish": {"endpoints": ["inproc://faults"], "sndhwm": 100_000}})
+    names = config.controllers.sensor_names
+    buffer = SnapshotBuffer(names)
+    sims = sources.simulated_controllers(4, profile="realistic", seed=3)
+    links = sources.simulated_links(sims, buffer, config=config)
+    frames = run_timeline(links, buffer, rate_hz=60.0, t_end=END,
+                          device_clocks=[s.clock for s in sims], scan_interval_s=0.5)
+    source = FrameSource("simulate", links, scripted(frames, sims[1]))
+    fitted = load_fitted_model(config, str(model_path("ridge")), names)
+    ctx = zmq.Context()
+    daemon = Daemon(config, source, fitted, wait_subscriber_s=10.0, context=ctx,
+                    notifier=Notifier(None))
+    got: list = []
+    with Subscriber("inproc://faults", [""], rcvhwm=100_000, context=ctx) as sub:
+        with structlog.testing.capture_logs() as logs:
+            th = threading.Thread(target=daemon.run)
+            th.start()
+            while True:
+                msg = sub.recv(timeout_s=2.0)
+                if msg is None:
+                    break
+                got.append(msg)
+            th.join(5)
+    ctx.term()
+    assert not th.is_alive()
+
+    poses = [b for t, b in got if t == "pose"]
+    n = round(END * 60)
+    assert [p["seq"] for p in poses] == list(range(n)), "every tick published, in order"
+    t = np.array([p["t"] for p in poses])
+    np.testing.assert_allclose(np.diff(t), 1 / 60, atol=1e-9)  # the stream never stopped
+
+    def during(a: float, b: float) -> list[dict]:
+        return [p for p in poses if a <= p["t"] < b]
+
+    gone = during(LOST_AT + 0.1, BACK_AT)
+    assert gone and all(set(p["missing"]) == {"forearm_r", "upperarm_r"} for p in gone)
+    assert all("sensor_missing" in p["flags"] for p in gone)
+    # the others keep streaming fresh data
+    others = [i for i, n_ in enumerate(names) if n_ not in ("forearm_r", "upperarm_r")]
+    fresh = np.array([[p["fresh"][i] for i in others] for p in gone])
+    assert fresh.mean() > 0.9
+    held = [b for tp, b in got if tp == "sensors" and LOST_AT + 0.1 <= b["t"] < BACK_AT]
+    np.testing.assert_array_equal(held[0]["accel_g"][2], held[-1]["accel_g"][2])  # held value
+    assert all(not p["missing"] for p in during(BACK_AT + 1.5, END + 1))
+
+    # status: slot 1 streaming -> lost -> streaming again, the others always streaming
+    statuses = [b for tp, b in got if tp == "status"]
+    slot1 = [(s["t"], s["controllers"][1]["state"], s["controllers"][1]["connected"])
+             for s in statuses]
+    states = [st for _, st, _ in slot1]
+    first_lost = states.index("lost")
+    assert "streaming" in states[:first_lost]
+    assert "streaming" in states[first_lost:]
+    assert all(not c for tt, st, c in slot1 if LOST_AT + 0.1 <= tt < BACK_AT)
+    assert all(s["controllers"][k]["state"] == "streaming" for s in statuses[2:] for k in (0, 2, 3))
+    assert statuses[-1]["controllers"][1]["serial"] == "00:1F:32:00:00:01"
+
+    # back in its slot: same link, same serial, the slot-1 LED written again
+    assert links[1].slot == 1 and links[1].serial == sims[1].info.serial
+    assert links[1].stats.connects == 2 and links[1].stats.losses == 1
+    leds = [w for w in sims[1].written if w[0] == ReportId.LEDS]
+    assert len(leds) >= 2 and all(w == set_leds(slot=1) for w in leds)
+    events = [e["event"] for e in logs]
+    assert "wiimote_lost" in events and events.count("wiimote_connected") >= 5

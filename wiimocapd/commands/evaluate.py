@@ -1,0 +1,207 @@
+"""Evaluate a pose model on recordings against their ground-truth mocap.
+
+Recordings (--hid) are paired with the ground-truth clips (--bvh, e.g. the CLIP.gt.bvh that
+`wiimocapd synth` writes) in order. Recording frames come from the real capture pipeline
+(`replay_frames`). Recording time = mocap time + offset, the offset read from the recording's
+"offset_s:" comment (written by `wiimocapd synth`), else 0, or found from the fist strikes with
+--offset auto, or given in seconds. Metrics per clip and overall (see wiimocapd.model.metrics):
+frames, angle_err_deg (mean local geodesic joint angle error, root without heading),
+rms_eq4_rad (the paper's Eq. 4 over ZXY Euler angles, wrapped), pos_err_cm (root-aligned, heading
+from ground truth), jitter_ratio, lag_ms, predict_ms_p50/p99 (streaming step time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, metavar="MODEL.npz")
+    p.add_argument("--bvh", nargs="+", required=True, metavar="GT.bvh", help="ground truth")
+    p.add_argument("--hid", nargs="+", required=True, metavar="REC.hid", help="recordings")
+    p.add_argument("--json", metavar="OUT.json", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="plot ground truth vs estimate (matplotlib)")
+    p.add_argument("--offset", default="comment", metavar="auto|SECONDS",
+                   help="recording minus mocap time: from the recording's comment (default), "
+                        "'auto' (fist strikes) or a number")
+    p.add_argument("--smooth", default="offline", choices=["offline", "causal", "none"],
+                   help="smoothing of the estimate (default offline = zero-phase)")
+    p.add_argument("--drop-sensors", metavar="NAME,...",
+                   help="treat these sensors as unavailable throughout (missing-sensor test)")
+    p.add_argument("--name", help="label for the table header")
+
+
+def offset_from_comments(comments: list[str]) -> float | None:
+    """The ``offset_s: X`` written by ``wiimocapd synth`` into the recording's comments."""
+    for c in comments:
+        m = re.search(r"offset_s:\s*([-+0-9.eE]+)", c)
+        if m:
+            try:
+                return float(m.group(1))
+            except ValueError:
+                return None
+    return None
+
+
+def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
+                  smooth: str = "offline", drop: tuple[str, ...] = ()) -> tuple[dict[str, Any],
+                                                                                Any, Any]:
+    """Metrics of one recording against its ground truth; also (estimate, ground truth)."""
+    import numpy as np
+
+    from ..errors import ConfigError
+    from ..model.metrics import clip_metrics
+    from ..model.runtime import frame_availability
+    from ..sensors.sync_take import replay_frames, sync_recording
+    from ..sensors.takes import load_take
+    from ..transports.recording import read_recording
+
+    take = load_take(bvh)
+    if take.skeleton.names != model.joint_names:
+        raise ConfigError(f"{bvh}: joint set {take.skeleton.names} differs from the model's")
+    if offset == "auto":
+        sync, frames = sync_recording(take, Path(hid), layout=model.layout)
+        off = float(sync.offset_s)
+    else:
+        rec = read_recording(hid)
+        frames = replay_frames(rec, model.layout)
+        if offset == "comment":
+            off = offset_from_comments(rec.comments) or 0.0
+        else:
+            try:
+                off = float(offset)
+            except ValueError as err:
+                raise ConfigError(f"--offset: expected auto or seconds, got {offset!r}") from err
+    if not frames:
+        raise ConfigError(f"{hid}: the recording holds no frames")
+    X = np.stack([f.accel_g for f in frames]).reshape(len(frames), -1)
+    av = frame_availability(np.stack([f.connected for f in frames]),
+                            np.stack([f.ticks_since_fresh for f in frames]))
+    for name in drop:
+        av[:, model.sensor_names.index(name)] = False
+    est_all = model.predict(X, av, smooth=smooth)
+    # streaming step timing (the live path), on the same frames
+    st = model.stream()
+    times = np.empty(len(frames))
+    for i in range(len(frames)):
+        a = X[i].reshape(-1, 3)
+        t0 = time.perf_counter()
+        st.step(a, av[i])
+        times[i] = time.perf_counter() - t0
+    rate = 60.0
+    ticks = np.rint((np.arange(take.n_frames) / rate + off) * rate).astype(int) - 1
+    ok = (ticks >= 0) & (ticks < len(frames))
+    ti, ri = np.nonzero(ok)[0], ticks[ok]
+    if len(ti) < 4:
+        raise ConfigError(f"{hid}: fewer than 4 frames overlap the ground truth {bvh}")
+    est, gt = est_all[ri], take.pose.local_rotations[ti]
+    m = clip_metrics(take.skeleton, est, gt, rate, times)
+    return {"clip": take.name.removesuffix(".gt"), **m}, est, gt
+
+
+def format_table(rows: list[dict[str, Any]], overall: dict[str, Any], title: str = "") -> str:
+    cols = [("frames", "frames", "{:d}"), ("angle_err_deg", "angle °", "{:.2f}"),
+            ("rms_eq4_rad", "RMS eq4", "{:.3f}"), ("pos_err_cm", "pos cm", "{:.2f}"),
+            ("jitter_ratio", "jitter", "{:.2f}"), ("lag_ms", "lag ms", "{:.0f}"),
+            ("predict_ms_p50", "p50 ms", "{:.3f}"), ("predict_ms_p99", "p99 ms", "{:.3f}")]
+    width = max([len(r["clip"]) for r in rows] + [7])
+    lines = []
+    if title:
+        lines.append(title)
+    lines.append(f"{'action':<{width}} " + " ".join(f"{h:>8}" for _, h, _ in cols))
+    for r in [*rows, {"clip": "overall", **overall}]:
+        cells = []
+        for key, _, fmt in cols:
+            v = r[key]
+            cells.append(f"{'nan':>8}" if isinstance(v, float) and math.isnan(v)
+                         else f"{fmt.format(v):>8}")
+        lines.append(f"{r['clip']:<{width}} " + " ".join(cells))
+    return "\n".join(lines)
+
+
+def plot(path: str, model: Any, pairs: list[tuple[str, Any, Any]]) -> None:
+    """Figure 5-style: per clip, ground truth and estimate of a few joint angles over time;
+    plus the mean error per joint over all clips."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ModuleNotFoundError:
+        from ..errors import ConfigError
+
+        raise ConfigError("--plot needs matplotlib: .venv/bin/pip install matplotlib "
+                          "(or pip install 'wiimocapd[plot]')") from None
+    import numpy as np
+
+    from ..model.metrics import angle_errors_deg
+    from ..skeleton import quat
+
+    joints = ["UpperArm_L", "LowerArm_L", "UpperLeg_R", "LowerLeg_R"]
+    ji = [model.joint_names.index(j) for j in joints]
+    n = len(pairs)
+    fig, axes = plt.subplots(n + 1, 1, figsize=(11, 2.4 * (n + 1)), squeeze=False)
+    errs = []
+    for ax, (name, est, gt) in zip(axes[:, 0], pairs):
+        t = np.arange(len(gt)) / 60.0
+        e = quat.to_euler(est[:, ji], "ZXY", degrees=True)
+        g = quat.to_euler(gt[:, ji], "ZXY", degrees=True)
+        for k, j in enumerate(joints):
+            line, = ax.plot(t, g[:, k, 0], lw=1.2, label=f"{j} Z (mocap)")
+            ax.plot(t, e[:, k, 0], lw=1.0, ls="--", color=line.get_color(), label=f"{j} Z (est.)")
+        ax.set_title(name, fontsize=9)
+        ax.set_ylabel("deg")
+        errs.append(angle_errors_deg(est, gt))
+    axes[0, 0].legend(fontsize=6, ncol=4, loc="upper right")
+    axes[-2, 0].set_xlabel("time (s)")
+    allerr = np.concatenate(errs).mean(axis=0)
+    ax = axes[-1, 0]
+    ax.bar(range(len(allerr)), allerr)
+    ax.set_xticks(range(len(allerr)), model.joint_names, rotation=60, fontsize=7)
+    ax.set_ylabel("mean error (deg)")
+    ax.set_title(f"{model.method}: local angle error per joint (root without heading)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import ConfigError
+    from ..model.metrics import summarise
+    from ..model.runtime import load_pose_model
+
+    if len(args.bvh) != len(args.hid):
+        raise ConfigError(f"expected as many --bvh as --hid files, got {len(args.bvh)} and "
+                          f"{len(args.hid)}")
+    model = load_pose_model(args.model)
+    drop = tuple(s.strip() for s in (args.drop_sensors or "").split(",") if s.strip())
+    for s in drop:
+        if s not in model.sensor_names:
+            raise ConfigError(f"--drop-sensors: unknown sensor {s!r}; known: "
+                              f"{', '.join(model.sensor_names)}")
+    rows, pairs = [], []
+    for i, (bvh, hid) in enumerate(zip(args.bvh, args.hid)):
+        print(f"eval: {i + 1}/{len(args.bvh)} {hid}", file=sys.stderr, flush=True)
+        row, est, gt = evaluate_pair(model, bvh, hid, args.offset, args.smooth, drop)
+        rows.append(row)
+        pairs.append((row["clip"], est, gt))
+    overall = summarise(rows)
+    title = args.name or (f"{model.method} ({','.join(model.used_sensors)}"
+                          + (f"; dropped {','.join(drop)}" if drop else "") + f"; {args.smooth})")
+    print(format_table(rows, overall, title))
+    if args.json:
+        out = {"model": str(args.model), "method": model.method, "smooth": args.smooth,
+               "used_sensors": list(model.used_sensors), "dropped_sensors": list(drop),
+               "overall": overall, "clips": rows}
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    if args.plot:
+        plot(args.plot, model, pairs)
+    return 0

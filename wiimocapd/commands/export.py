@@ -1,0 +1,48 @@
+"""Run a pose model over a recording and write the poses as BVH (Blender, MotionBuilder ...).
+
+The root has no heading (accelerometers cannot see it) and no translation: it stays at its rest
+height. Smoothing as in `eval` (default zero-phase offline; --smooth causal is what the live
+stream gives).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, metavar="MODEL.npz")
+    p.add_argument("--hid", required=True, metavar="REC.hid", help="recording")
+    p.add_argument("--out", required=True, metavar="POSES.bvh")
+    p.add_argument("--smooth", default="offline", choices=["offline", "causal", "none"])
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..errors import ConfigError
+    from ..model.runtime import frame_availability, load_pose_model
+    from ..sensors.sync_take import replay_frames
+    from ..skeleton.bvh import write_bvh
+    from ..skeleton.jointset import JOINTS_18, JOINTS_19, Pose, pose_to_motion
+    from ..skeleton.kinematics import motion_to_clip
+    from ..transports.recording import read_recording
+
+    model = load_pose_model(args.model)
+    frames = replay_frames(read_recording(args.hid), model.layout)
+    if not frames:
+        raise ConfigError(f"{args.hid}: the recording holds no frames")
+    X = np.stack([f.accel_g for f in frames]).reshape(len(frames), -1)
+    av = frame_availability(np.stack([f.connected for f in frames]),
+                            np.stack([f.ticks_since_fresh for f in frames]))
+    q = model.predict(X, av, smooth=args.smooth)
+    js = next((j for j in (JOINTS_18, JOINTS_19) if j.joints == model.joint_names), None)
+    if js is None:
+        raise ConfigError(f"{args.model}: joint set {model.joint_names} is not a known set")
+    sk = model.skeleton()
+    root = np.tile(sk.offsets[0], (len(q), 1))
+    pose = Pose(js, q, root, 1.0 / 60.0)
+    clip = motion_to_clip(pose_to_motion(pose, sk), with_positions="auto")
+    write_bvh(clip, args.out)
+    print(f"{args.out}: {len(q)} frames, {len(model.joint_names)} joints ({model.method})")
+    return 0

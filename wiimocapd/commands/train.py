@@ -1,0 +1,80 @@
+"""Train a pose model from mocap clips (sensors synthesised) or recordings, or a database.
+
+Without --hid the sensors of every BVH clip are synthesised by the simulated controllers
+(--profile, --seed); with --hid each recording is paired with the BVH clip in the same position
+and aligned by the fist strikes; --database DB.npz skips both. --sensors trains on a subset of
+the eight sensors (comma-separated names). --param KEY=VALUE overrides a method parameter
+(JSON values, e.g. --param n_nets=2 --param hidden=[128,128]; cutoff_hz sets the smoothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from ..sensors.profiles import PROFILES
+from ._common import progress_printer
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..model.pose_models import DEFAULT_METHOD, METHODS
+
+    p.add_argument("--bvh", nargs="+", metavar="CLIP.bvh", help="mocap clips")
+    p.add_argument("--hid", nargs="+", metavar="REC.hid",
+                   help="real recordings, one per clip in the same order")
+    p.add_argument("--database", metavar="DB.npz", help="use a prebuilt database instead")
+    p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
+    p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
+                   help=f"pose model (default: {DEFAULT_METHOD})")
+    p.add_argument("--profile", default="realistic", choices=sorted(PROFILES),
+                   help="sensor error model for synthesis (default: realistic)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (synthesis and training)")
+    p.add_argument("--sensors", metavar="NAME,...", help="train on these sensors only")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="method parameter override (JSON value)")
+
+
+def _params(items: list[str]) -> dict[str, object]:
+    from ..errors import ConfigError
+
+    out: dict[str, object] = {}
+    for it in items:
+        key, sep, val = it.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--param: expected KEY=VALUE, got {it!r}")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..database import Database, build_from_bvh, build_from_recordings
+    from ..errors import ConfigError
+    from ..model.runtime import train_model
+
+    if not args.database and not args.bvh:
+        raise ConfigError("give --bvh clips (optionally with --hid recordings) or --database")
+    if args.database:
+        db = Database.load(args.database)
+    elif args.hid:
+        db = build_from_recordings(args.bvh, args.hid, progress=progress_printer("database"))
+    else:
+        db = build_from_bvh(args.bvh, profile=args.profile, seed=args.seed,
+                            progress=progress_printer("database"))
+    sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None
+    t0 = time.monotonic()
+    try:
+        model = train_model(db, args.method, sensors=sensors, seed=args.seed,
+                            progress=progress_printer(f"train {args.method}"),
+                            **_params(args.param))
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+    dt = time.monotonic() - t0
+    model.save(args.out)
+    print(f"{args.out}: {args.method} on {db.n_frames} frames of {len(db.clips)} clips, "
+          f"sensors {','.join(model.used_sensors)}, trained in {dt:.1f} s", file=sys.stdout)
+    return 0

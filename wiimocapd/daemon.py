@@ -1,0 +1,701 @@
+"""The daemon: controllers (or a recording) -> 60 Hz frames -> pose model -> ZeroMQ PUB.
+
+One pipeline for every source (STYLE.md §2, SlimeVR's single tick thread)::
+
+    reader threads / replay timeline ──> SnapshotBuffer ──> tick thread (this module):
+        frame = buffer.take(t)                     60 Hz, capture clock (recording time in replay)
+        step  = StreamingEstimator.step(accel_g, available)    causal, one frame at a time
+        publish pose, sensors; status ~1 Hz; skeleton >= 1 Hz  (ZmqPublisher, never blocks)
+
+* live: :func:`~wiimocapd.capture.sources.live_links` (hidraw, reconnect by slot address) under
+  :class:`~wiimocapd.capture.pipeline.LiveCapture`; ``--simulate`` puts four simulated remotes on
+  the real clock under the same LiveCapture;
+* replay: :func:`~wiimocapd.capture.sources.replay_run`, i.e. ``run_timeline`` paced by the
+  monotonic clock as recorded (``fast``: unpaced; ``loop``: again, ``t`` continuing).
+
+The tick thread owns the model state and the PUB socket (pyzmq sockets are not thread-safe);
+the reader threads only touch their transport and the buffer. Signals only set flags: SIGTERM /
+SIGINT stop after the current frame, SIGHUP starts a background reload (config + model) whose
+result the tick thread swaps in between two frames, so ``seq`` never skips. sd_notify: READY after
+the first published frame, STATUS every 5 s, WATCHDOG every half ``WATCHDOG_USEC``, STOPPING.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import structlog
+import zmq
+
+from .capture import sources
+from .capture.link import ControllerLink
+from .capture.pipeline import LiveCapture
+from .capture.snapshot import SensorFrame, SnapshotBuffer
+from .config import Config, SlotConfig, load_config
+from .errors import ModelError, WiimocapError
+from .logs import configure_logging
+from .publish import wire
+from .publish.publisher import (
+    SkeletonBeacon,
+    ZmqPublisher,
+    load_curve_public_keys,
+    load_curve_secret_key,
+)
+from .sdnotify import Notifier, watchdog_interval_s
+from .transports.base import MonotonicClock
+from .transports.recording import Recording, read_recording
+
+log = structlog.get_logger("wiimocapd.daemon")
+
+#: Where the bundled default model is looked for, first hit wins: ``$WIIMOCAPD_BUNDLED_MODEL``,
+#: then ``fixtures/default-model.npz`` of the source checkout this package runs from (editable
+#: installs, ``tools/demo``), then ``wiimocapd/data/default-model.npz`` inside the package.
+BUNDLED_MODEL_NAME = "default-model.npz"
+
+#: The Wii Remote's continuous report rate on a PC (no sniff mode, PROTOCOL §0.5); ``dropped`` on
+#: the status topic is estimated against it (no sequence numbers in the reports).
+NOMINAL_REPORT_HZ = 100.0
+
+STATUS_PERIOD_S = 1.0
+STATS_WINDOW_S = 10.0
+NOTIFY_STATUS_PERIOD_S = 5.0
+#: A connected sensor held this many ticks or more makes the pose ``stale`` (a lost report is
+#: common at 100 Hz reports / 60 Hz ticks; two ticks without a sample is not).
+STALE_FLAG_TICKS = 2
+
+
+def bundled_model_path() -> Path | None:
+    """The bundled default model (see :data:`BUNDLED_MODEL_NAME`), or None if not shipped."""
+    env = os.environ.get("WIIMOCAPD_BUNDLED_MODEL")
+    here = Path(__file__).resolve().parent
+    for candidate in (Path(env) if env else None, here.parent / "fixtures" / BUNDLED_MODEL_NAME,
+                      here / "data" / BUNDLED_MODEL_NAME):
+        if candidate is not None and candidate.is_file():
+            return candidate
+    return None
+
+
+def resolve_model_path(config: Config, cli_model: str | None) -> Path:
+    """``--model`` if given, else ``model.path``, else the bundled one (``fallback_to_bundled``).
+
+    Raises ModelError naming what was tried.
+    """
+    if cli_model is not None:
+        path = Path(cli_model)
+        if not path.is_file():
+            raise ModelError(f"{path}: model file not found")
+        return path
+    path = Path(config.model.path)
+    if path.is_file():
+        return path
+    if config.model.fallback_to_bundled:
+        bundled = bundled_model_path()
+        if bundled is not None:
+            log.info("model_fallback", missing=str(path), bundled=str(bundled))
+            return bundled
+        raise ModelError(f"{path}: model file not found, and no bundled model "
+                         f"({BUNDLED_MODEL_NAME}) to fall back to")
+    raise ModelError(f"{path}: model file not found (model.fallback_to_bundled = false)")
+
+
+# ---------------------------------------------------------------------------------- the model
+
+
+@dataclass
+class FittedModel:
+    """A loaded model checked against the configured sensors, ready to stream.
+
+    ``perm[i]`` is the frame index of the model's sensor ``i``: the model may list the same
+    sensors in another order than the configuration (slots assigned differently).
+    """
+
+    model: Any
+    path: Path
+    perm: np.ndarray
+    skeleton: dict[str, Any]
+    joints_version: int
+    estimator: Any = None
+
+    def new_stream(self) -> Any:
+        """A fresh causal estimator (smoothing state starts empty)."""
+        return self.model.stream()
+
+
+def frame_availability(connected: np.ndarray, ticks_since_fresh: np.ndarray) -> np.ndarray:
+    """Which sensors the model may use this frame: the model package's rule (connected, and
+    held for at most its ``STALE_TICKS``), so live and offline predictions agree."""
+    from .model.runtime import frame_availability as _availability
+
+    return _availability(connected, ticks_since_fresh)
+
+
+def load_pose_model(path: Path) -> Any:
+    """Load a model with the model package's loader (imported lazily: numpy-heavy)."""
+    try:
+        from .model.runtime import load_pose_model as _load
+    except ImportError as err:  # pragma: no cover - only in a checkout without the runtime
+        raise ModelError(f"model runtime not available: {err}") from err
+    return _load(path)
+
+
+def fit_model(model: Any, path: Path, sensor_names: Sequence[str]) -> FittedModel:
+    """Check that ``model`` reads exactly the configured sensors; ModelError otherwise."""
+    names = tuple(sensor_names)
+    wanted = tuple(str(n) for n in model.sensor_names)
+    # frame position 2i is slot i's Wii Remote, 2i+1 its Nunchuk (ControllersConfig.sensor_names)
+    kinds = {n: ("remote" if i % 2 == 0 else "nunchuk") for i, n in enumerate(names)}
+    layout = getattr(model, "layout", None)
+    model_kinds = {s.name: s.kind for s in layout.sensors} if layout is not None else {}
+    wrong_kind = [f"{n} is a {model_kinds[n]} in the model but a {kinds[n]} here"
+                  for n in wanted if n in kinds and n in model_kinds and model_kinds[n] != kinds[n]]
+    missing = [n for n in wanted if n not in names]
+    unused = [n for n in names if n not in wanted]
+    parts: list[str] = []
+    if missing or unused or len(wanted) != len(names) or len(set(wanted)) != len(wanted):
+        if missing:
+            parts.append(f"it needs {', '.join(missing)} which the configuration does not have")
+        if unused:
+            parts.append(f"the configuration has {', '.join(unused)} which it does not read")
+        if not parts:
+            parts.append(f"it lists {len(wanted)} sensors for {len(names)} configured")
+    parts.extend(wrong_kind)
+    if parts:
+        raise ModelError(f"{path}: model does not fit the configured sensors: {'; '.join(parts)}"
+                         f" (model: {', '.join(wanted)}; configured [[controllers.slot]]: "
+                         f"{', '.join(names)})")
+    perm = np.array([names.index(n) for n in wanted], dtype=np.int64)
+    try:
+        skeleton = wire.skeleton_message(joints=list(model.joint_names), parents=list(model.parents),
+                                         offsets=np.asarray(model.offsets_m))
+    except WiimocapError as err:
+        raise ModelError(f"{path}: skeleton unusable on the wire: {err}") from err
+    return FittedModel(model, path, perm, skeleton, int(skeleton["joints_version"]))
+
+
+def load_fitted_model(config: Config, cli_model: str | None,
+                      sensor_names: Sequence[str]) -> FittedModel:
+    """Resolve, load and check the model in one call (start-up and SIGHUP)."""
+    path = resolve_model_path(config, cli_model)
+    model = load_pose_model(path)
+    return fit_model(model, path, sensor_names)
+
+
+# --------------------------------------------------------------------------------- the source
+
+
+@dataclass
+class SourceSpec:
+    """What to capture from; the ``run`` flags."""
+
+    replay: str | None = None
+    fast: bool = False
+    loop: bool = False
+    simulate: bool = False
+    profile: str = "realistic"
+    seed: int = 0
+
+
+@dataclass
+class FrameSource:
+    """A built capture pipeline: frames to consume, its links (for ``status``), a closer.
+
+    ``monotonic`` says whether frame and sample times are ``time.monotonic()`` (live) and can
+    be compared with the tick thread's clock for latency.
+    """
+
+    kind: str
+    links: list[ControllerLink]
+    frames: Iterator[SensorFrame]
+    close: Callable[[], None] = lambda: None
+    monotonic: bool = False
+    sims: list[Any] = field(default_factory=list)
+
+
+def _replay_frames(recording: Recording, config: Config, fast: bool, loop: bool,
+                   links: list[ControllerLink]) -> Iterator[SensorFrame]:
+    """Frames of a recording, again and again with ``loop``; ``t`` keeps growing across passes
+    (each pass is offset by the previous pass's last tick), so clients see one timeline."""
+    offset = 0.0
+    while True:
+        run = sources.replay_run(recording, fast=fast, config=config,
+                                 pace=None if fast else MonotonicClock())
+        links[:] = run.links
+        last = None
+        for frame in run.frames:
+            last = frame
+            yield frame if offset == 0.0 else dataclasses.replace(frame, t=frame.t + offset)
+        if not loop:
+            return
+        if last is None:
+            raise WiimocapError("recording yields no frames; cannot --loop it")
+        offset += last.t
+        log.info("replay_looped", offset_s=round(offset, 3))
+
+
+def open_source(spec: SourceSpec, config: Config) -> FrameSource:
+    """Build the capture pipeline ``spec`` asks for, on the configured sensor order."""
+    names = config.controllers.sensor_names
+    if spec.replay is not None:
+        recording = read_recording(spec.replay)
+        links: list[ControllerLink] = []
+        frames = _replay_frames(recording, config, spec.fast, spec.loop, links)
+        return FrameSource("replay", links, frames)
+    buffer = SnapshotBuffer(names)
+    clock = MonotonicClock()
+    if spec.simulate:
+        sims = sources.simulated_controllers(4, clock=clock, profile=spec.profile, seed=spec.seed)
+        links = sources.simulated_links(sims, buffer, config=config)
+    else:
+        sims = []
+        links = sources.live_links(config, buffer)
+        sources.open_now(links)
+    live = LiveCapture(links, buffer, rate_hz=config.capture.rate_hz, clock=clock,
+                       scan_interval_s=config.capture.scan_interval_s)
+    return FrameSource("simulate" if spec.simulate else "live", links, live.frames(),
+                       close=live.stop, monotonic=True, sims=sims)
+
+
+# ------------------------------------------------------------------------------------ status
+
+
+def _wire_state(link: ControllerLink) -> str:
+    """LinkStats.state -> the status topic's life cycle (docs/wire-format.md)."""
+    state = link.stats.state
+    if state == "disconnected":
+        return "lost" if link.stats.connects else "searching"
+    if state == "bringup":
+        return "calibrating" if link.stats.last_report_t is not None else "connecting"
+    return state if state in wire.CONTROLLER_STATES else "connecting"
+
+
+class StatusTracker:
+    """Per-slot link health over the last :data:`STATS_WINDOW_S`, from the links' counters.
+
+    Sampled once per status period by the tick thread; ``dropped`` estimates the data reports
+    missing against :data:`NOMINAL_REPORT_HZ` while streaming (plus the undecodable ones).
+    """
+
+    def __init__(self, slots: Sequence[SlotConfig]) -> None:
+        self.slots = {s.slot: s for s in slots}
+        self._hist: dict[int, deque[tuple[float, int, float, int]]] = {
+            s: deque() for s in self.slots}
+        self._last_state: dict[int, str] = {}
+
+    def rows(self, t: float, links: Sequence[ControllerLink]) -> list[wire.ControllerStatus]:
+        """One status row per configured slot at capture time ``t``."""
+        by_slot = {lk.slot: lk for lk in links}
+        rows = []
+        for n, slot in sorted(self.slots.items()):
+            link = by_slot.get(n)
+            if link is None:
+                rows.append(wire.ControllerStatus(n, None, (slot.remote, slot.nunchuk), False,
+                                                  "searching"))
+                continue
+            st = link.stats
+            state = _wire_state(link)
+            gap = st.max_gap_s
+            st.max_gap_s = 0.0  # windowed here; a race with the reader only loses one max
+            unusable = 0
+            session = link.session
+            if session is not None:
+                unusable = int(sum(session.stats.unusable.values()))
+            hist = self._hist[n]
+            hist.append((t, st.reports, gap, unusable))
+            while len(hist) > 1 and t - hist[0][0] > STATS_WINDOW_S:
+                hist.popleft()
+            t0, r0, _, u0 = hist[0]
+            span = t - t0
+            received = st.reports - r0
+            rate = received / span if span > 0 else st.reports_per_s
+            dropped = 0
+            if state == "streaming" and span > 0:
+                dropped = max(0, round(span * NOMINAL_REPORT_HZ) - received)
+            dropped += max(0, unusable - u0)
+            battery = st.battery
+            if battery is not None:
+                battery = min(1.0, max(0.0, float(battery)))
+            rows.append(wire.ControllerStatus(
+                slot=n, serial=link.serial or None, segments=(slot.remote, slot.nunchuk),
+                connected=link.connected and state in ("streaming", "stale"), state=state,
+                battery=battery, reports_per_s=round(rate, 2), dropped=dropped,
+                max_gap_ms=round(1000 * max(h[2] for h in hist), 2),
+                extension=None if st.extension in ("none", "") else st.extension))
+            if self._last_state.get(n) != state:
+                self._last_state[n] = state
+                log.info("controller_state", slot=n, state=state, serial=link.serial or None)
+        return rows
+
+
+# ----------------------------------------------------------------------------------- metrics
+
+
+@dataclass
+class Metrics:
+    """What the daemon measures about itself (``daemon_stats`` log line, sd_notify STATUS)."""
+
+    frames: int = 0
+    latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
+    tick_interval_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
+    step_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
+    reloads: int = 0
+    started_mono: float = field(default_factory=time.monotonic)
+
+    def summary(self, rate_hz: float) -> dict[str, Any]:
+        """Percentiles in ms (None when nothing measured)."""
+
+        def pct(xs: deque[float], q: float, scale: float = 1000.0) -> float | None:
+            return round(float(np.percentile(np.fromiter(xs, float), q)) * scale, 3) if xs \
+                else None
+
+        jitter = deque(abs(x - 1.0 / rate_hz) for x in self.tick_interval_s)
+        elapsed = time.monotonic() - self.started_mono
+        return {
+            "frames": self.frames,
+            "pose_hz": round(self.frames / elapsed, 2) if elapsed > 0 else 0.0,
+            "latency_p50_ms": pct(self.latency_s, 50), "latency_p99_ms": pct(self.latency_s, 99),
+            "jitter_p50_ms": pct(jitter, 50), "jitter_p99_ms": pct(jitter, 99),
+            "step_p50_ms": pct(self.step_s, 50), "step_p99_ms": pct(self.step_s, 99),
+            "reloads": self.reloads,
+        }
+
+
+# ------------------------------------------------------------------------------------ daemon
+
+
+@dataclass
+class _FailedStep:
+    """Stands in for a StreamStep when the model raised: the held pose, flagged ``no_model``."""
+
+    quat: np.ndarray
+    cluster: int = -1
+    blend: list[tuple[int, float]] | None = None
+    flags: tuple[str, ...] = ("no_model",)
+
+
+@dataclass
+class _Reload:
+    """A finished background reload, waiting for the tick thread."""
+
+    config: Config | None = None
+    fitted: FittedModel | None = None
+    error: str | None = None
+
+
+class Daemon:
+    """Runs the pipeline until the source ends, ``max_frames`` are out, or :meth:`request_stop`.
+
+    Parameters
+    ----------
+    config : Config
+        Validated configuration (CLI overrides applied).
+    source : FrameSource
+        Built by :func:`open_source` (or by a test).
+    fitted : FittedModel
+        The model, already checked against ``config``'s sensors.
+    max_frames : int, optional
+        Stop after publishing this many frames (``--seconds``).
+    wait_subscriber_s : float
+        Before the first frame, wait up to this long for a first subscriber (0: do not wait).
+    reload : callable, optional
+        ``reload() -> (Config, FittedModel)``, run in a background thread on SIGHUP.
+    context : zmq.Context, optional
+        For ``inproc://`` endpoints in tests.
+    notifier : Notifier, optional
+        sd_notify client; default from ``$NOTIFY_SOCKET``.
+    """
+
+    def __init__(self, config: Config, source: FrameSource, fitted: FittedModel, *,
+                 max_frames: int | None = None, wait_subscriber_s: float = 0.0,
+                 reload: Callable[[], tuple[Config, FittedModel]] | None = None,
+                 context: zmq.Context[Any] | None = None, notifier: Notifier | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.config = config
+        self.source = source
+        self.fitted = fitted
+        self.max_frames = max_frames
+        self.wait_subscriber_s = wait_subscriber_s
+        self.reload_fn = reload
+        self.context = context
+        self.notifier = notifier or Notifier.from_env()
+        self.clock = clock
+        self.names = config.controllers.sensor_names
+        self.metrics = Metrics()
+        self.status = StatusTracker(config.controllers.slots)
+        self.beacon = SkeletonBeacon(1.0)
+        self.seq = 0
+        self.publisher: ZmqPublisher | None = None
+        self.stop_event = threading.Event()
+        self.stop_reason = ""
+        self._reload_requested = threading.Event()
+        self._reload_thread: threading.Thread | None = None
+        self._pending: _Reload | None = None
+        self._pending_lock = threading.Lock()
+        self._bad_flags: set[str] = set()
+        self._last_quat: np.ndarray | None = None
+        self.model_errors = 0
+
+    # -- control (any thread, signal handlers) -------------------------------------------------
+    def request_stop(self, reason: str = "requested") -> None:
+        """Stop after the current frame."""
+        self.stop_reason = self.stop_reason or reason
+        self.stop_event.set()
+
+    def request_reload(self) -> None:
+        """Reload config and model in the background; swapped in between two frames."""
+        self._reload_requested.set()
+
+    def install_signal_handlers(self) -> None:
+        """SIGTERM/SIGINT stop, SIGHUP reloads (main thread only; handlers just set flags)."""
+        signal.signal(signal.SIGTERM, lambda *_: self.request_stop("SIGTERM"))
+        signal.signal(signal.SIGINT, lambda *_: self.request_stop("SIGINT"))
+        signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
+
+    # -- publisher -------------------------------------------------------------------------------
+    def _open_publisher(self, config: Config) -> ZmqPublisher:
+        pc = config.publish
+        secret = load_curve_secret_key(pc.curve_secret_key_file) \
+            if pc.curve_secret_key_file else None
+        clients = load_curve_public_keys(pc.curve_client_keys_file) \
+            if pc.curve_client_keys_file else None
+        pub = ZmqPublisher(pc.endpoints, sndhwm=pc.sndhwm, allow_remote=pc.allow_remote,
+                           curve_secret_key=secret, curve_client_keys=clients,
+                           context=self.context, xpub=True)
+        log.info("publisher_bound", endpoints=pub.endpoints, sndhwm=pc.sndhwm,
+                 curve=secret is not None)
+        return pub
+
+    # -- reload (background thread) ------------------------------------------------------------
+    def _reload_worker(self) -> None:
+        self.notifier.reloading()
+        result = _Reload()
+        try:
+            if self.reload_fn is None:
+                raise WiimocapError("no reload source (not started from the command line)")
+            result.config, result.fitted = self.reload_fn()
+        except WiimocapError as err:
+            result.error = str(err)
+        except Exception as err:  # a reload must never take the stream down
+            log.exception("reload_crashed")
+            result.error = f"{type(err).__name__}: {err}"
+        with self._pending_lock:
+            self._pending = result
+
+    def _maybe_reload(self) -> None:
+        if self._reload_requested.is_set() and self._reload_thread is None:
+            self._reload_requested.clear()
+            log.info("reload_started")
+            self._reload_thread = threading.Thread(target=self._reload_worker, daemon=True,
+                                                   name="reload")
+            self._reload_thread.start()
+        with self._pending_lock:
+            pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        self._reload_thread = None
+        if pending.error is not None:
+            log.error("reload_failed", error=pending.error, kept=str(self.fitted.path))
+            self.notifier.ready(f"reload failed: {pending.error}"[:200])
+            return
+        assert pending.config is not None and pending.fitted is not None
+        self._apply(pending.config, pending.fitted)
+
+    def _apply(self, new: Config, fitted: FittedModel) -> None:
+        """Swap in a reloaded config and model (tick thread, between two frames)."""
+        old = self.config
+        ignored = [name for name in ("controllers", "capture")
+                   if getattr(new, name) != getattr(old, name)]
+        if ignored:  # links and the tick rate are built once; changing them needs a restart
+            log.warning("reload_needs_restart", sections=ignored)
+            new = dataclasses.replace(new, controllers=old.controllers, capture=old.capture)
+        if new.publish != old.publish:
+            assert self.publisher is not None
+            self.publisher.close()
+            try:
+                self.publisher = self._open_publisher(new)
+            except WiimocapError as err:
+                log.error("rebind_failed", error=str(err), endpoints=list(old.publish.endpoints))
+                self.publisher = self._open_publisher(old)
+                new = dataclasses.replace(new, publish=old.publish)
+        if new.logging != old.logging:
+            configure_logging(as_json=new.logging.json, level=new.logging.level)
+        fitted.estimator = fitted.new_stream()
+        self.fitted = fitted
+        self.config = new
+        self.metrics.reloads += 1
+        log.info("reloaded", model=str(fitted.path), joints_version=fitted.joints_version,
+                 endpoints=self.publisher.endpoints if self.publisher else None)
+        self.notifier.ready(self._status_text())
+
+    # -- the tick --------------------------------------------------------------------------------
+    def _pose_body(self, frame: SensorFrame, t_pub: float) -> dict[str, Any]:
+        fitted = self.fitted
+        available = frame_availability(frame.connected, frame.ticks_since_fresh)
+        perm = fitted.perm
+        t0 = self.clock()
+        try:
+            step = fitted.estimator.step(frame.accel_g[perm], available[perm])
+            self._last_quat = step.quat
+        except Exception as err:  # one bad frame must not end the stream: hold the last pose
+            self.model_errors += 1
+            if self.model_errors == 1 or self.model_errors % 600 == 0:
+                log.exception("model_step_failed", count=self.model_errors, error=str(err))
+            quat = self._last_quat if self._last_quat is not None else \
+                np.tile([1.0, 0.0, 0.0, 0.0], (len(fitted.skeleton["joints"]), 1))
+            step = _FailedStep(quat)
+        self.metrics.step_s.append(self.clock() - t0)
+        flags = []
+        for f in step.flags:
+            if wire._FLAG_RE.fullmatch(f):
+                flags.append(f)
+            elif f not in self._bad_flags:
+                self._bad_flags.add(f)
+                log.warning("model_flag_dropped", flag=f)
+        held = frame.connected & (frame.ticks_since_fresh >= STALE_FLAG_TICKS)
+        if held.any() and "stale" not in flags:
+            flags.append("stale")
+        missing = [n for n, ok in zip(self.names, available, strict=True) if not ok]
+        blend = step.blend
+        return wire.pose_message(
+            seq=self.seq, t=frame.t, t_pub=t_pub, joints_version=fitted.joints_version,
+            quat=step.quat, fresh=frame.fresh, cluster=int(step.cluster),
+            blend=None if blend is None else [(int(c), float(w)) for c, w in blend],
+            missing=missing, flags=flags)
+
+    def _status_text(self) -> str:
+        m = self.metrics.summary(self.config.capture.rate_hz)
+        n = sum(1 for lk in self.source.links if lk.connected)
+        lat = f", latency p50 {m['latency_p50_ms']:.1f} ms" if m["latency_p50_ms"] else ""
+        return (f"{self.source.kind}: {m['pose_hz']:.1f} poses/s, seq {self.seq}, "
+                f"{n}/{len(self.config.controllers.slots)} controllers{lat}")
+
+    def run(self) -> int:
+        """The tick loop (call from the thread that should own the socket). Returns 0."""
+        self.fitted.estimator = self.fitted.new_stream()
+        self.publisher = self._open_publisher(self.config)
+        watchdog_s = watchdog_interval_s()
+        next_watchdog = self.clock()
+        next_notify = self.clock() + NOTIFY_STATUS_PERIOD_S
+        next_stats = self.clock() + STATS_WINDOW_S
+        next_status_t: float | None = None
+        last_tick: float | None = None
+        ready = False
+        try:
+            if self.wait_subscriber_s > 0:
+                log.info("waiting_for_subscriber", timeout_s=self.wait_subscriber_s)
+                if not self.publisher.wait_for_subscriber(self.wait_subscriber_s,
+                                                          self.stop_event):
+                    log.warning("no_subscriber", waited_s=self.wait_subscriber_s)
+            self.metrics.started_mono = self.clock()
+            log.info("daemon_started", source=self.source.kind, model=str(self.fitted.path),
+                     joints=len(self.fitted.skeleton["joints"]),
+                     rate_hz=self.config.capture.rate_hz, sensors=list(self.names))
+            for frame in self.source.frames:
+                if self.stop_event.is_set():
+                    break
+                now = self.clock()
+                if last_tick is not None:
+                    self.metrics.tick_interval_s.append(now - last_tick)
+                last_tick = now
+                self._maybe_reload()
+                pub = self.publisher
+                assert pub is not None
+                pub.poll_subscriptions()
+                version = self.fitted.joints_version
+                if self.beacon.due(frame.t, version):
+                    pub.publish(wire.TOPIC_SKELETON, self.fitted.skeleton)
+                if next_status_t is None or frame.t >= next_status_t or frame.t < \
+                        next_status_t - 2 * STATUS_PERIOD_S:
+                    next_status_t = frame.t + STATUS_PERIOD_S
+                    pub.publish(wire.TOPIC_STATUS, wire.status_message(
+                        t=frame.t, controllers=self.status.rows(frame.t, self.source.links)))
+                body = self._pose_body(frame, time.time())
+                pub.publish(wire.TOPIC_POSE, body)
+                pub.publish(wire.TOPIC_SENSORS, wire.sensors_message(
+                    seq=self.seq, t=frame.t, names=self.names, accel_g=frame.accel_g,
+                    fresh=frame.fresh, ticks_since_fresh=frame.ticks_since_fresh))
+                done = self.clock()
+                if self.source.monotonic and frame.t_newest is not None:
+                    self.metrics.latency_s.append(done - frame.t_newest)
+                self.seq += 1
+                self.metrics.frames += 1
+                if not ready:
+                    ready = True
+                    self.notifier.ready(self._status_text())
+                    log.info("first_frame_published", t=round(frame.t, 4))
+                if watchdog_s is not None and done >= next_watchdog:
+                    self.notifier.watchdog()
+                    next_watchdog = done + watchdog_s / 2
+                if done >= next_notify:
+                    next_notify = done + NOTIFY_STATUS_PERIOD_S
+                    self.notifier.status(self._status_text())
+                if done >= next_stats:
+                    next_stats = done + STATS_WINDOW_S
+                    self._log_stats()
+                if self.max_frames is not None and self.seq >= self.max_frames:
+                    self.request_stop("max_frames")
+                    break
+            else:
+                self.stop_reason = self.stop_reason or "source_ended"
+        finally:
+            self.notifier.stopping()
+            self.source.close()
+            summary = self.metrics.summary(self.config.capture.rate_hz)
+            if self.publisher is not None:
+                summary.update(sent=self.publisher.sent, send_refused=self.publisher.dropped)
+                self.publisher.close()
+            log.info("daemon_stopped", reason=self.stop_reason or "error", seq=self.seq,
+                     **summary)
+        return 0
+
+    def _log_stats(self) -> None:
+        """The canonical lines every 10 s: one per controller, one for the daemon (STYLE §7)."""
+        for lk in self.source.links:
+            st = lk.stats
+            log.info("controller_stats", slot=lk.slot, state=st.state,
+                     reports_per_s=round(st.reports_per_s, 1), reports=st.reports,
+                     losses=st.losses, battery=st.battery)
+        log.info("daemon_stats", seq=self.seq, **self.metrics.summary(self.config.capture.rate_hz))
+
+
+# ------------------------------------------------------------------------------- entry point
+
+
+def build_config(config_path: str | None, overrides: Mapping[str, Any]) -> Config:
+    """``--config`` (or the default path, missing = defaults) plus flag overrides."""
+    return load_config(config_path, overrides)
+
+
+def run_daemon(*, config_path: str | None, overrides: Mapping[str, Any], spec: SourceSpec,
+               cli_model: str | None, seconds: float | None = None,
+               wait_subscriber_s: float = 0.0) -> int:
+    """What ``wiimocapd run`` does: load, check, build, run in this (main) thread."""
+    config = build_config(config_path, overrides)
+    if config.logging.level != "info" or config.logging.json is not None:
+        configure_logging(as_json=config.logging.json, level=config.logging.level)
+    names = config.controllers.sensor_names
+    fitted = load_fitted_model(config, cli_model, names)  # refuse a bad model before any I/O
+    source = open_source(spec, config)
+
+    def reload() -> tuple[Config, FittedModel]:
+        new = build_config(config_path, overrides)
+        # the running links keep the start-up sensor order; the new model must fit it
+        return new, load_fitted_model(new, cli_model, names)
+
+    max_frames = None if seconds is None else max(1, math.floor(seconds * config.capture.rate_hz
+                                                                + 1e-9))
+    daemon = Daemon(config, source, fitted, max_frames=max_frames,
+                    wait_subscriber_s=wait_subscriber_s, reload=reload)
+    if threading.current_thread() is threading.main_thread():
+        daemon.install_signal_handlers()
+    return daemon.run()
