@@ -22,18 +22,20 @@ DROP4 = "upperarm_l,upperarm_r,thigh_l,thigh_r"
 
 # (row label, method, --sensors for training, --drop-sensors at eval, --smooth)
 ROWS = [
-    ("limbnet (default)", "limbnet", None, None, "offline"),
-    ("limbnet, causal (live)", "limbnet", None, None, "causal"),
+    ("limbheads (default)", "limbheads", None, None, "offline"),
+    ("limbheads, causal (live)", "limbheads", None, None, "causal"),
+    ("limbnet (global ensemble only)", "limbnet", None, None, "offline"),
     ("xie2008", "xie2008", None, None, "offline"),
     ("xie2008, causal (live)", "xie2008", None, None, "causal"),
     ("mean pose", "mean", None, None, "offline"),
     ("ridge", "ridge", None, None, "offline"),
     ("knn", "knn", None, None, "offline"),
-    ("limbnet, 6 sensors (trained on 6)", "limbnet", SIX, None, "offline"),
-    ("limbnet, 4 sensors (trained on 4)", "limbnet", FOUR, None, "offline"),
-    ("limbnet 8-sensor model, right-leg controller dropped at run time", "limbnet", None, DROP6,
+    ("limbheads, 6 sensors (trained on 6)", "limbheads", SIX, None, "offline"),
+    ("limbheads, 4 sensors (trained on 4)", "limbheads", FOUR, None, "offline"),
+    ("limbheads 8-sensor model, right-leg controller dropped at run time", "limbheads", None,
+     DROP6, "offline"),
+    ("limbheads 8-sensor model, Nunchuks dropped at run time", "limbheads", None, DROP4,
      "offline"),
-    ("limbnet 8-sensor model, Nunchuks dropped at run time", "limbnet", None, DROP4, "offline"),
     ("xie2008, 6 sensors (trained on 6)", "xie2008", SIX, None, "offline"),
     ("xie2008, 4 sensors (trained on 4)", "xie2008", FOUR, None, "offline"),
 ]
@@ -111,7 +113,8 @@ def main() -> int:
         gain = 100.0 * (1.0 - o["angle_err_deg"] / ref)
         print(f"| {label} | {n} | " + " | ".join(cells) + f" | {gain:+.1f} % |")
     per = {lbl: {c["clip"]: c["angle_err_deg"] for c in r["clips"]} for lbl, r in results}
-    main_rows = [lbl for lbl in ("limbnet (default)", "xie2008", "knn", "ridge", "mean pose")
+    main_rows = [lbl for lbl in ("limbheads (default)", "limbnet (global ensemble only)",
+                                 "xie2008", "knn", "ridge", "mean pose")
                  if lbl in per]
     print("\nPer clip, angle_err_deg (offline):\n")
     print("| clip | " + " | ".join(main_rows) + " |")

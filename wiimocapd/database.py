@@ -83,6 +83,27 @@ class Database:
                         [self.clips[i] for i in clip_indices], self.profile, self.seed,
                         self.rate_hz)
 
+    @classmethod
+    def concat(cls, dbs: Sequence[Database]) -> Database:
+        """Several databases of the same skeleton and layout as one (e.g. the same clips
+        synthesised with several seeds: more sensor-error sessions per pose)."""
+        if not dbs:
+            raise ModelError("no databases to concatenate")
+        base = dbs[0]
+        for d in dbs[1:]:
+            if d.skeleton.names != base.skeleton.names or d.layout.names != base.layout.names:
+                raise ModelError("databases differ in joint set or sensor layout")
+        clip, off = [], 0
+        for d in dbs:
+            clip.append(np.asarray(d.clip, dtype=np.int64) + off)
+            off += len(d.clips)
+        return cls(np.concatenate([d.sensors_g for d in dbs]),
+                   np.concatenate([d.fresh for d in dbs]),
+                   np.concatenate([d.quats for d in dbs]),
+                   np.concatenate([d.root_position for d in dbs]),
+                   np.concatenate(clip).astype(np.int32), base.skeleton, base.layout,
+                   [c for d in dbs for c in d.clips], base.profile, base.seed, base.rate_hz)
+
     def header(self) -> dict[str, Any]:
         sk = self.skeleton
         return {

@@ -20,6 +20,7 @@ from wiimocapd.model.runtime import (
 
 FAST = {
     "limbnet": {"n_nets": 2, "epochs": 3, "hidden": [16]},
+    "limbheads": {"n_nets": 1, "epochs": 3, "hidden": [16], "limb_hidden": [8]},
     "xie2008": {"max_clusters": 4, "subsample": 3, "max_centres": 30},
     "mean": {}, "ridge": {}, "knn": {},
 }
@@ -69,10 +70,13 @@ def test_stream_equals_causal_predict(model, db):
         assert isinstance(step, StreamStep)
         got.append(step.quat)
         assert ("sensor_missing" in step.flags) == (not av[i].all())
-    np.testing.assert_allclose(np.stack(got), want, atol=1e-9)
+    # limbnet infers in float32 (one-row GEMV vs many-row GEMM round differently): 1e-5;
+    # the float64 methods agree to ~1e-15
+    tol = 1e-5 if model.method in ("limbnet", "limbheads") else 1e-9
+    np.testing.assert_allclose(np.stack(got), want, atol=tol)
     st.reset()
     again = np.stack([st.step(X[i].reshape(8, 3), av[i]).quat for i in range(5)])
-    np.testing.assert_allclose(again, want[:5], atol=1e-9)
+    np.testing.assert_allclose(again, want[:5], atol=tol)
 
 
 def test_missing_sensors_still_unit_quaternions(model, db):

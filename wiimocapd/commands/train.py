@@ -24,7 +24,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bvh", nargs="+", metavar="CLIP.bvh", help="mocap clips")
     p.add_argument("--hid", nargs="+", metavar="REC.hid",
                    help="real recordings, one per clip in the same order")
-    p.add_argument("--database", metavar="DB.npz", help="use a prebuilt database instead")
+    p.add_argument("--database", nargs="+", metavar="DB.npz",
+                   help="use prebuilt database(s) instead (several are concatenated)")
+    p.add_argument("--sessions", type=int, default=1, metavar="K",
+                   help="synthesise K sensor sessions per clip (seeds SEED..SEED+K-1)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
                    help=f"pose model (default: {DEFAULT_METHOD})")
@@ -59,12 +62,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.database and not args.bvh:
         raise ConfigError("give --bvh clips (optionally with --hid recordings) or --database")
     if args.database:
-        db = Database.load(args.database)
+        db = Database.concat([Database.load(p) for p in args.database])
     elif args.hid:
         db = build_from_recordings(args.bvh, args.hid, progress=progress_printer("database"))
     else:
-        db = build_from_bvh(args.bvh, profile=args.profile, seed=args.seed,
-                            progress=progress_printer("database"))
+        if args.sessions < 1:
+            raise ConfigError(f"--sessions: expected >= 1, got {args.sessions}")
+        db = Database.concat([build_from_bvh(args.bvh, profile=args.profile, seed=args.seed + k,
+                                             progress=progress_printer("database"))
+                              for k in range(args.sessions)])
     sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None
     t0 = time.monotonic()
     try:

@@ -17,6 +17,8 @@ before the first frame of a sequence the first frame is repeated (batch and stre
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -67,17 +69,28 @@ def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -
     produced, so the wire format's ``root_tilt_only`` holds.
     """
     v = np.asarray(vectors, dtype=np.float64).reshape(len(vectors), -1, 4)
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    ok = n > 1e-9
-    q = np.where(ok, v / np.where(ok, n, 1.0), reference[None])
+    n = np.sqrt(np.einsum("nji,nji->nj", v, v))
+    if (n > 1e-9).all():
+        q = v / n[..., None]
+    else:
+        ok = (n > 1e-9)[..., None]
+        q = np.where(ok, v / np.where(ok, n[..., None], 1.0), reference[None])
     q[:, 0] = _strip_heading_y(q[:, 0])
-    d = np.sum(q * reference[None], axis=-1, keepdims=True)
-    return np.where(d < 0, -q, q)
+    d = np.einsum("nji,ji->nj", q, reference)
+    if (d < 0).any():
+        q[d < 0] *= -1.0
+    return q
 
 
 def _strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """``remove_heading`` for world up = +Y, inlined for the per-frame path: with the twist
-    h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0."""
+    h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0. One frame is done in
+    Python floats (same IEEE operations as the vectorised path, so identical results)."""
+    if len(q) == 1:
+        w, x, y, z = (float(v) for v in q[0])
+        n = math.sqrt(w * w + y * y)
+        aw, ay = (w / n, -y / n) if n > 1e-12 else (1.0, 0.0)
+        return np.array([[aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x]])
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     n = np.sqrt(w * w + y * y)
     ok = n > 1e-12

@@ -129,6 +129,11 @@ def save_model(
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(fh, **payload)
+        # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask)
+        # so e.g. the daemon's unprivileged user can read a model installed by root
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

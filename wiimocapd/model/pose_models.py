@@ -40,7 +40,7 @@ Progress = Callable[[int, int, str], None]
 __all__ = ["METHODS", "PoseMethod", "MeanPose", "RidgePose", "KNNPose", "Xie2008", "LimbNet",
            "DEFAULT_METHOD"]
 
-DEFAULT_METHOD = "limbnet"
+DEFAULT_METHOD = "limbheads"
 
 
 def _col_mask(avail: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -569,21 +569,39 @@ class LimbNet(PoseMethod):
         return self
 
     def _fold(self) -> None:
-        """Fold the output de-standardisation into the last layers (fewer ops per frame)."""
-        self._nets = []
+        """Stack the ensemble for inference: one wide first layer, batched hidden/output layers,
+        the output de-standardisation and the 1/n_nets average folded into the last layer.
+        Inference runs in float32 (the stored precision of the weights): a frame is then a
+        ~0.8 MB read of weights instead of 1.6 MB, which is what bounds the live step time."""
         k = len(self.nets_)
-        for net in self.nets_:
-            Ws = [*net.Ws[:-1], net.Ws[-1] * self.y_std_ / k]
-            bs = [*net.bs[:-1], net.bs[-1] * self.y_std_ / k]
-            self._nets.append(_MLP(Ws, bs))
+        f32 = np.float32
+        self._W0 = np.concatenate([n.Ws[0] for n in self.nets_], axis=1).astype(f32)
+        self._b0 = np.concatenate([n.bs[0] for n in self.nets_]).astype(f32)
+        nl = len(self.nets_[0].Ws)
+        self._Wh = [np.stack([n.Ws[j] for n in self.nets_]).astype(f32) for j in range(1, nl - 1)]
+        self._bh = [np.stack([n.bs[j] for n in self.nets_])[:, None, :].astype(f32)
+                    for j in range(1, nl - 1)]
+        self._Wo = np.stack([n.Ws[-1] * self.y_std_ / k for n in self.nets_]).astype(f32)
+        self._bo = (self.y_mean_ + sum(n.bs[-1] for n in self.nets_) * self.y_std_ / k)
+        self._k = k
 
     def predict(self, W, avail):  # type: ignore[no-untyped-def]
-        X = self._inputs(W, avail)
-        out = self.y_mean_ + self._nets[0](X)
-        for net in self._nets[1:]:
-            out += net(X)
-        self.last_blend = None
-        return out, np.full(len(X), -1)
+        n = len(W)
+        nw = W.shape[1] * W.shape[2]
+        X = np.empty((n, nw + avail.shape[1]), dtype=np.float32)
+        X[:, :nw] = W.reshape(n, -1)
+        X[:, nw:] = avail
+        h = X @ self._W0
+        h += self._b0
+        np.maximum(h, 0.0, out=h)
+        h = h.reshape(n, self._k, -1).transpose(1, 0, 2)  # (k, n, hidden)
+        for Wm, b in zip(self._Wh, self._bh):
+            h = np.matmul(h, Wm)
+            h += b
+            np.maximum(h, 0.0, out=h)
+        out = np.matmul(h, self._Wo).sum(axis=0, dtype=np.float64)
+        out += self._bo
+        return out, np.full(n, -1)
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
@@ -618,6 +636,126 @@ class LimbNet(PoseMethod):
         return est
 
 
+class LimbHeads(LimbNet):
+    """LimbNet plus one small network per limb, blended into that limb's joints.
+
+    Each limb network sees its own two sensors over the whole 0.5 s window, every sensor at lag
+    0 (the rest of the body as context) and the availability bits, and predicts only its limb's
+    joints (shoulder/upper arm/forearm/hand, or thigh/shin/foot). A limb's motion is thereby
+    learnt apart from what the other limbs did in the same takes, so new combinations (waving
+    while walking) are predicted from the limb's own evidence; the global ensemble keeps the
+    torso and the coupling. Output for a limb's joints: ``(1 - alpha) * global + alpha * limb``.
+    """
+
+    name = "limbheads"
+    #: sensor-name prefixes of each limb (Wii Remote, Nunchuk) and the joints it predicts
+    LIMBS: ClassVar[tuple[tuple[tuple[str, str], tuple[str, ...]], ...]] = (
+        (("forearm_l", "upperarm_l"), ("Shoulder_L", "UpperArm_L", "LowerArm_L", "Hand_L")),
+        (("forearm_r", "upperarm_r"), ("Shoulder_R", "UpperArm_R", "LowerArm_R", "Hand_R")),
+        (("shin_l", "thigh_l"), ("UpperLeg_L", "LowerLeg_L", "Foot_L")),
+        (("shin_r", "thigh_r"), ("UpperLeg_R", "LowerLeg_R", "Foot_R")),
+    )
+
+    @classmethod
+    def defaults(cls):  # type: ignore[no-untyped-def]
+        return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
+                "sensor_names": [], "joint_names": []}
+
+    def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
+        """(sensor indices, pose-vector columns) per limb whose sensors the model uses."""
+        sensors = list(self.params["sensor_names"])
+        joints = list(self.params["joint_names"])
+        if len(sensors) != s or not joints:
+            raise ModelError("limbheads needs the sensor and joint names (set by train_model)")
+        plan = []
+        for own, limb_joints in self.LIMBS:
+            idx = [sensors.index(n) for n in own if n in sensors]
+            if not idx or not all(j in joints for j in limb_joints):
+                continue
+            cols = [4 * joints.index(j) + k for j in limb_joints for k in range(4)]
+            plan.append((np.array(idx, dtype=np.intp), np.array(cols, dtype=np.intp)))
+        return plan
+
+    def _limb_inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_],
+                     own: NDArray[np.intp]) -> NDArray[np.float64]:
+        n = len(W)
+        own_cols = np.concatenate([3 * own + k for k in range(3)])
+        own_cols.sort()
+        return np.concatenate([W[:, :, own_cols].reshape(n, -1), W[:, 0, :],
+                               avail.astype(W.dtype)], axis=1)
+
+    def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
+        super().fit(W, Y, clip, rng, progress)
+        p = self.params
+        n, L, d = W.shape
+        s = d // 3
+        self.plan_ = self._limb_plan(s)
+        ctrl = np.arange(s) // 2
+        nunchuk = (np.arange(s) % 2) == 1
+        n_ctrl = int(ctrl.max()) + 1
+        pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
+        self.limb_nets_: list[_MLP] = []
+        self.limb_scale_: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+        for own, cols in self.plan_:
+            # one fixed draw of noise and controller dropout per limb network (its inputs are a
+            # slice of the window, so the per-batch augmentation of LimbNet does not apply)
+            Wn = W + 0.0
+            m = len(Wn)
+            Wn += rng.normal(0.0, sd, Wn.shape)
+            drop = (rng.random((m, n_ctrl)) < pc)[:, ctrl] | ((rng.random((m, s)) < pn) & nunchuk)
+            keep = ~drop
+            Wn *= np.repeat(keep, 3, axis=1)[:, None, :]
+            Xl = self._limb_inputs(Wn, keep, own)
+            Yl = Y[:, cols]
+            ym, ys = Yl.mean(axis=0), max(float(np.sqrt(np.mean(Yl.var(axis=0)))), 1e-3)
+            net = _MLP.train(Xl, (Yl - ym) / ys, tuple(p["limb_hidden"]), int(p["epochs"]),
+                             float(p["lr"]), int(p["batch"]), float(p["weight_decay"]), rng)
+            net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
+            net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
+            self.limb_nets_.append(net)
+            self.limb_scale_.append((ym, np.full(len(cols), ys)))
+        return self
+
+    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+        out, cl = super().predict(W, avail)
+        a = float(self.params["alpha"])
+        Wf = W.astype(np.float32)
+        for (own, cols), net, (ym, ys) in zip(self.plan_, self.limb_nets_, self.limb_scale_):
+            limb = net(self._limb_inputs(Wf, avail, own)) * ys + ym
+            out[:, cols] = (1.0 - a) * out[:, cols] + a * limb
+        return out, cl
+
+    def to_arrays(self):  # type: ignore[no-untyped-def]
+        a = super().to_arrays()
+        for i, (net, (ym, ys)) in enumerate(zip(self.limb_nets_, self.limb_scale_)):
+            for j, (Wm, b) in enumerate(zip(net.Ws, net.bs)):
+                a[f"l{i}.W{j}"] = Wm.astype(np.float32)
+                a[f"l{i}.b{j}"] = b.astype(np.float32)
+            a[f"l{i}.ym"], a[f"l{i}.ys"] = ym, ys
+        return a
+
+    @classmethod
+    def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
+        est = super().from_arrays(arrays, params, n_sensors)
+        est.plan_ = est._limb_plan(n_sensors)
+        nl = len(est.params["limb_hidden"]) + 1
+        est.limb_nets_, est.limb_scale_ = [], []
+        for i, (own, cols) in enumerate(est.plan_):
+            Ws, bs = [], []
+            for j in range(nl):
+                Wm, b = _need(arrays, cls.name, f"l{i}.W{j}", f"l{i}.b{j}")
+                Ws.append(Wm.astype(np.float64))
+                bs.append(b.astype(np.float64))
+            n_in = len(est.lags) * 3 * len(own) + 3 * n_sensors + n_sensors
+            if Ws[0].shape[0] != n_in or Ws[-1].shape[1] != len(cols):
+                raise ModelError(f"limbheads: limb network {i} does not fit the sensors/joints")
+            ym, ys = _need(arrays, cls.name, f"l{i}.ym", f"l{i}.ys")
+            est.limb_nets_.append(_MLP(Ws, bs))
+            est.limb_scale_.append((ym.astype(np.float64), ys.astype(np.float64)))
+        return est
+
+
+LimbHeads.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
 MeanPose.default_cutoff_hz = 0.0  # type: ignore[attr-defined]
 RidgePose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
 KNNPose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
@@ -625,4 +763,4 @@ Xie2008.default_cutoff_hz = 3.0  # type: ignore[attr-defined]
 LimbNet.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
 
 METHODS: dict[str, type[PoseMethod]] = {
-    "limbnet": LimbNet, "xie2008": Xie2008, "mean": MeanPose, "ridge": RidgePose, "knn": KNNPose}
+    "limbnet": LimbNet, "limbheads": LimbHeads, "xie2008": Xie2008, "mean": MeanPose, "ridge": RidgePose, "knn": KNNPose}

@@ -238,11 +238,17 @@ class StreamingEstimator:
         av = np.asarray(available, dtype=bool)
         if av.shape != (m.n_sensors,):
             raise ValueError(f"available: expected shape ({m.n_sensors},), got {av.shape}")
-        av = av & np.isfinite(a).all(axis=1)
+        fin = np.isfinite(a)
+        if not fin.all():
+            av = av & fin.all(axis=1)
+            a = np.nan_to_num(a)
         au = av[m._used_idx]
-        x = np.nan_to_num(a.reshape(-1)[m._cols])
-        z = (x - m.x_mean) / m.x_std
-        z[~au[self._rep3]] = 0.0
+        z = a.reshape(-1)[m._cols]
+        z -= m.x_mean
+        z /= m.x_std
+        all_av = bool(au.all())
+        if not all_av:
+            z[~au[self._rep3]] = 0.0
         L = self._lag_max + 1
         if self._ring is None:
             self._ring = np.repeat(z[None], L, axis=0)
@@ -260,7 +266,7 @@ class StreamingEstimator:
             v = self._filter(v)
         q = F.decode_poses(v[None], m.reference)[0]
         flags: tuple[str, ...] = ()
-        if not au.all():
+        if not all_av:
             flags = ("sensor_missing",) if au.any() else ("sensor_missing", "no_sensors")
         blend = getattr(m._method, "last_blend", None)
         return StreamStep(q, c, blend, flags)
@@ -318,6 +324,9 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     params = dict(params)
     cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
     order = int(params.pop("filter_order", 2))
+    if "sensor_names" in cls.defaults():  # methods that need to know what they are given
+        params.setdefault("sensor_names", list(used))
+        params.setdefault("joint_names", list(db.skeleton.names))
     est = cls(**params)
     cols = db.layout.feature_columns(tuple(used))
     X = np.asarray(db.sensors_g, dtype=np.float64)[:, cols]

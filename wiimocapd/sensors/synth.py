@@ -117,7 +117,8 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
     f_true = true_track.specific_force_g(take.times)
     sources = _accel_sources(f_grid, t0_grid, layout, profile, errs, rng, offset_s)
     buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
-    writer = (RecordingWriter(out, t0=0.0, description=f"synthesised from {take.name}")
+    writer = (RecordingWriter(out, t0=0.0, created=False,
+                               description=f"synthesised from {take.name}")
               if out else None)
     for c in comments:
         if writer is not None:

@@ -297,7 +297,7 @@ class RecordingWriter:
         t0: float | None = None,
         generator: str = "wiimocapd",
         description: str = "",
-        created: datetime | None = None,
+        created: datetime | None | bool = None,
     ) -> None:
         self.fileobj = fileobj
         self.t0 = t0
@@ -380,11 +380,14 @@ class RecordingWriter:
     def _start(self) -> None:
         """Write the ``#`` header and every device declared so far."""
         self._started = True
-        created = self.created or datetime.now(timezone.utc)
+        created = self.created
         out = self.fileobj
         out.write(f"# {self.generator} recording in hid-recorder format (hid-tools 0.12)\n")
-        out.write(f"# created {created.isoformat(timespec='seconds')}\n")
-        out.write("# E: times are seconds since the first event; data = [report_id, payload...]\n")
+        if created is not False:  # False: leave the date out (reproducible synthetic files)
+            when = created if isinstance(created, datetime) else datetime.now(timezone.utc)
+            out.write(f"# created {when.isoformat(timespec='seconds')}\n")
+        since = "the first event" if self.t0 is None else "the start of the session"
+        out.write(f"# E: times are seconds since {since}; data = [report_id, payload...]\n")
         out.write("# input reports only: output reports sent to the devices are not recorded\n")
         for line in self.description.splitlines():
             out.write(f"# {line}".rstrip() + "\n")

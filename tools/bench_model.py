@@ -1,0 +1,104 @@
+"""Pose-model benchmark (driven by tools/bench-model): step latency, throughput, training time,
+per-frame cost vs database size. Not a test: numbers depend on the machine and its load."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from wiimocapd.database import Database, build_from_bvh  # noqa: E402
+from wiimocapd.model.runtime import train_model  # noqa: E402
+
+
+def step_times(model, X: np.ndarray, repeat: int = 1) -> np.ndarray:
+    st = model.stream()
+    av = np.ones(model.n_sensors, bool)
+    out = []
+    for _ in range(repeat):
+        st.reset()
+        for x in X:
+            a = x.reshape(-1, 3)
+            t0 = time.perf_counter()
+            st.step(a, av)
+            out.append(time.perf_counter() - t0)
+    return 1000.0 * np.asarray(out[50:])  # ms, without the first warm-up frames
+
+
+def replicate(db: Database, factor: int, rng: np.random.Generator) -> Database:
+    """The database repeated ``factor`` times, sensors perturbed by 0.02 g white noise."""
+    if factor == 1:
+        return db
+    reps = [db.sensors_g] + [db.sensors_g + rng.normal(0, 0.02, db.sensors_g.shape)
+                             .astype(np.float32) for _ in range(factor - 1)]
+    n_clips = len(db.clips)
+    clip = np.concatenate([db.clip + k * n_clips for k in range(factor)]).astype(np.int32)
+    return Database(np.concatenate(reps), np.tile(db.fresh, (factor, 1)),
+                    np.tile(db.quats, (factor, 1, 1)), np.tile(db.root_position, (factor, 1)),
+                    clip, db.skeleton, db.layout, db.clips * factor, db.profile, db.seed)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--database", help="prebuilt database of all 60 clips (skips synthesis)")
+    ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"))
+    ap.add_argument("--methods", default="limbheads,limbnet,xie2008,knn,ridge,mean")
+    ap.add_argument("--scale-methods", default="limbheads,xie2008")
+    ap.add_argument("--factors", default="1,4,16")
+    a = ap.parse_args()
+    rng = np.random.default_rng(0)
+    if a.database:
+        db = Database.load(a.database)
+        print(f"database: {a.database} (prebuilt, {db.n_frames} frames, {len(db.clips)} clips)")
+    else:
+        paths = sorted(Path(a.mocap).glob("*.bvh"))
+        t = time.monotonic()
+        db = build_from_bvh(paths, profile="realistic", seed=0)
+        print(f"database: synthesised {len(paths)} clips, {db.n_frames} frames in "
+              f"{time.monotonic() - t:.1f} s (simulated controllers + capture pipeline)")
+    Xq = np.asarray(db.sensors_g[: min(3000, db.n_frames)], dtype=np.float64)
+    print("\n| method | train s (all clips) | step p50 ms | step p99 ms | batch frames/s |")
+    print("|---|---|---|---|---|")
+    models = {}
+    for m in a.methods.split(","):
+        t = time.monotonic()
+        model = train_model(db, m, seed=0)
+        tt = time.monotonic() - t
+        models[m] = model
+        st = step_times(model, Xq)
+        t = time.perf_counter()
+        model.predict(np.asarray(db.sensors_g, dtype=np.float64), smooth="offline")
+        fps = db.n_frames / (time.perf_counter() - t)
+        print(f"| {m} | {tt:.1f} | {np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} "
+              f"| {fps:,.0f} |", flush=True)
+    print("\nper-frame streaming step vs database size (training data replicated with 0.02 g "
+          "noise;\nxie2008 clusters every 4*factor-th frame so gmcluster sees the same ~5.8k "
+          "frames;\nlimbnet trains epochs/factor so the number of gradient steps is the same)\n")
+    print("| method | factor | frames | train s | step p50 ms | step p99 ms |")
+    print("|---|---|---|---|---|---|")
+    for m in a.scale_methods.split(","):
+        for f in (int(v) for v in a.factors.split(",")):
+            big = replicate(db, f, rng)
+            kw = {}
+            if m == "xie2008":
+                kw = {"subsample": 4 * f}
+            elif m in ("limbnet", "limbheads"):
+                kw = {"epochs": max(2, 30 // f)}
+            t = time.monotonic()
+            model = models[m] if f == 1 and m in models else train_model(big, m, seed=0, **kw)
+            tt = time.monotonic() - t
+            st = step_times(model, Xq)
+            print(f"| {m} | {f}x | {big.n_frames} | {tt:.1f}{' (above)' if f == 1 else ''} | "
+                  f"{np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
