@@ -7,6 +7,7 @@ under the live reader thread and under the offline (replay / simulation) driver.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -172,8 +173,7 @@ class ControllerLink:
         if self.transport is None:
             if not self.try_reconnect(now(), scan_interval_s):
                 # nothing to read: wait a little so the loop does not spin
-                import time as _time
-                _time.sleep(min(timeout_s, 0.05))
+                time.sleep(min(timeout_s, 0.05))
             return
         try:
             report = self.transport.read(timeout_s)

@@ -18,10 +18,10 @@ from typing import Any
 import structlog
 
 from ..errors import TransportError
+from ..wiimote.session import is_wii_remote
 from .base import (
     BUS_BLUETOOTH,
     VENDOR_NINTENDO,
-    WIIMOTE_PRODUCTS,
     DeviceInfo,
     TimedReport,
 )
@@ -45,13 +45,6 @@ def load_backend() -> ModuleType:
     log.warning("hidraw_backend_missing",
                 hint="the 'hid' module may be the libusb backend, which cannot see Bluetooth")
     return hid
-
-
-def is_wii_remote(product_id: int, name: str) -> bool:
-    """A Wii Remote or Wii Remote Plus, not the Wii U Pro Controller that shares PID 0x0330."""
-    if product_id not in WIIMOTE_PRODUCTS:
-        return False
-    return not name.rstrip().endswith("-UC")
 
 
 def kernel_driver(path: str) -> str | None:
