@@ -23,7 +23,7 @@ DEFAULT = FIX / "default-model.npz"
 @pytest.fixture(scope="module")
 def db_path(tmp_path_factory):
     sys.path.insert(0, str(ROOT / "tests" / "model"))
-    from conftest import synthetic_db  # the model tests' synthetic database
+    from synthetic_db import synthetic_db  # the model tests' synthetic database
 
     p = tmp_path_factory.mktemp("db") / "db.npz"
     synthetic_db(n_clips=3, frames=120).save(p)

@@ -50,12 +50,3 @@ def synthetic_db(n_clips: int = 4, frames: int = 150, seed: int = 0,
              range(n_clips)]
     return Database(X, np.ones((n, 8), bool), Q, np.zeros((n, 3), np.float32), clip, skeleton(),
                     DEFAULT_LAYOUT, clips, "clean", seed)
-
-
-import pytest  # noqa: E402
-
-
-@pytest.fixture(scope="session")
-def make_synthetic_db():
-    """The :func:`synthetic_db` factory (tiny Database with a learnable sensor -> pose map)."""
-    return synthetic_db
