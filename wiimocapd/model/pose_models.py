@@ -585,14 +585,18 @@ class LimbNet(PoseMethod):
         self._bo = (self.y_mean_ + sum(n.bs[-1] for n in self.nets_) * self.y_std_ / k)
         self._k = k
 
-    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+    @staticmethod
+    def _input_row(W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """The network input: the window (lag-major) then the availability bits, float32."""
         n = len(W)
         nw = W.shape[1] * W.shape[2]
         X = np.empty((n, nw + avail.shape[1]), dtype=np.float32)
         X[:, :nw] = W.reshape(n, -1)
         X[:, nw:] = avail
-        h = X @ self._W0
-        h += self._b0
+        return X
+
+    def _global(self, h: NDArray[np.float32], n: int) -> NDArray[np.float64]:
+        """Global ensemble from its first-layer pre-activations (n, k * hidden)."""
         np.maximum(h, 0.0, out=h)
         h = h.reshape(n, self._k, -1).transpose(1, 0, 2)  # (k, n, hidden)
         for Wm, b in zip(self._Wh, self._bh):
@@ -601,7 +605,13 @@ class LimbNet(PoseMethod):
             np.maximum(h, 0.0, out=h)
         out = np.matmul(h, self._Wo).sum(axis=0, dtype=np.float64)
         out += self._bo
-        return out, np.full(n, -1)
+        return out
+
+    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+        X = self._input_row(W, avail)
+        h = X @ self._W0
+        h += self._b0
+        return self._global(h, len(W)), np.full(len(W), -1)
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
@@ -714,16 +724,79 @@ class LimbHeads(LimbNet):
             net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
             self.limb_nets_.append(net)
             self.limb_scale_.append((ym, np.full(len(cols), ys)))
+        self._fold()
         return self
 
-    def predict(self, W, avail):  # type: ignore[no-untyped-def]
-        out, cl = super().predict(W, avail)
+    def _fold(self) -> None:
+        """Fold the limb networks into LimbNet's stacked inference: their first layers become
+        extra columns of the one wide first-layer matrix over the full input row (each limb's
+        own-sensor window and lag-0 context are scattered to the matching input columns), the
+        hidden and output layers are batched (outputs zero-padded to the widest limb)."""
+        super()._fold()
+        if not getattr(self, "limb_nets_", None):
+            self._n_limb = 0
+            return
+        f32 = np.float32
+        L = len(self.lags)
+        n_in = self._W0.shape[0]
+        s = n_in // (3 * L + 1)
+        d = 3 * s
+        firsts, b0s = [], []
+        for (own, _cols), net in zip(self.plan_, self.limb_nets_):
+            oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
+            src = [li * d + c for li in range(L) for c in oc]  # own window
+            src += list(range(d))  # every sensor at lag 0
+            src += [L * d + j for j in range(s)]  # availability
+            full = np.zeros((n_in, net.Ws[0].shape[1]))
+            np.add.at(full, np.asarray(src), net.Ws[0])
+            firsts.append(full)
+            b0s.append(net.bs[0])
+        self._n_glob = self._W0.shape[1]
+        self._W0 = np.concatenate([self._W0, *[w.astype(f32) for w in firsts]], axis=1)
+        self._b0 = np.concatenate([self._b0, *[b.astype(f32) for b in b0s]])
+        nl = len(self.limb_nets_[0].Ws)
+        self._lWh = [np.stack([n.Ws[j] for n in self.limb_nets_]).astype(f32)
+                     for j in range(1, nl - 1)]
+        self._lbh = [np.stack([n.bs[j] for n in self.limb_nets_])[:, None, :].astype(f32)
+                     for j in range(1, nl - 1)]
+        width = max(len(c) for _, c in self.plan_)
+        hid = self.limb_nets_[0].Ws[-1].shape[0]
         a = float(self.params["alpha"])
-        Wf = W.astype(np.float32)
-        for (own, cols), net, (ym, ys) in zip(self.plan_, self.limb_nets_, self.limb_scale_):
-            limb = net(self._limb_inputs(Wf, avail, own)) * ys + ym
-            out[:, cols] = (1.0 - a) * out[:, cols] + a * limb
-        return out, cl
+        Wo = np.zeros((len(self.plan_), hid, width))
+        bo = np.zeros((len(self.plan_), 1, width))
+        keep, cols = [], []
+        for i, ((_own, c), net, (ym, ys)) in enumerate(zip(self.plan_, self.limb_nets_,
+                                                           self.limb_scale_)):
+            Wo[i, :, :len(c)] = net.Ws[-1] * ys * a  # de-standardise and weight by alpha
+            bo[i, 0, :len(c)] = (net.bs[-1] * ys + ym) * a
+            keep.extend(i * width + np.arange(len(c)))
+            cols.extend(c)
+        self._lWo, self._lbo = Wo.astype(f32), bo.astype(f32)
+        self._l_keep = np.asarray(keep, dtype=np.intp)
+        self._l_cols = np.asarray(cols, dtype=np.intp)
+        self._n_limb = len(self.plan_)
+
+    def predict(self, W, avail):  # type: ignore[no-untyped-def]
+        n = len(W)
+        X = self._input_row(W, avail)
+        h = X @ self._W0
+        h += self._b0
+        if not self._n_limb:
+            return self._global(h, n), np.full(n, -1)
+        out = self._global(h[:, :self._n_glob], n)
+        g = h[:, self._n_glob:]
+        np.maximum(g, 0.0, out=g)
+        g = g.reshape(n, self._n_limb, -1).transpose(1, 0, 2)  # (limbs, n, hidden)
+        for Wm, b in zip(self._lWh, self._lbh):
+            g = np.matmul(g, Wm)
+            g += b
+            np.maximum(g, 0.0, out=g)
+        limb = np.matmul(g, self._lWo)
+        limb += self._lbo  # (limbs, n, width)
+        limb = limb.transpose(1, 0, 2).reshape(n, -1)[:, self._l_keep]
+        out[:, self._l_cols] *= 1.0 - float(self.params["alpha"])
+        out[:, self._l_cols] += limb
+        return out, np.full(n, -1)
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a = super().to_arrays()
@@ -752,6 +825,7 @@ class LimbHeads(LimbNet):
             ym, ys = _need(arrays, cls.name, f"l{i}.ym", f"l{i}.ys")
             est.limb_nets_.append(_MLP(Ws, bs))
             est.limb_scale_.append((ym.astype(np.float64), ys.astype(np.float64)))
+        est._fold()
         return est
 
 
