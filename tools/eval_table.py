@@ -22,20 +22,22 @@ DROP4 = "upperarm_l,upperarm_r,thigh_l,thigh_r"
 
 # (row label, method, --sensors for training, --drop-sensors at eval, --smooth)
 ROWS = [
-    ("limbheads (default)", "limbheads", None, None, "offline"),
-    ("limbheads, causal (live)", "limbheads", None, None, "causal"),
+    ("limbheads + mirrored clips (default)", "limbheads+mirror", None, None, "offline"),
+    ("limbheads + mirrored clips, causal (live)", "limbheads+mirror", None, None, "causal"),
+    ("limbheads, no mirroring", "limbheads", None, None, "offline"),
     ("limbnet (global ensemble only)", "limbnet", None, None, "offline"),
     ("xie2008", "xie2008", None, None, "offline"),
     ("xie2008, causal (live)", "xie2008", None, None, "causal"),
     ("mean pose", "mean", None, None, "offline"),
     ("ridge", "ridge", None, None, "offline"),
     ("knn", "knn", None, None, "offline"),
-    ("limbheads, 6 sensors (trained on 6)", "limbheads", SIX, None, "offline"),
-    ("limbheads, 4 sensors (trained on 4)", "limbheads", FOUR, None, "offline"),
-    ("limbheads 8-sensor model, right-leg controller dropped at run time", "limbheads", None,
-     DROP6, "offline"),
-    ("limbheads 8-sensor model, Nunchuks dropped at run time", "limbheads", None, DROP4,
-     "offline"),
+    ("limbheads + mirror, 6 sensors (trained on 6)", "limbheads+mirror", SIX, None, "offline"),
+    ("limbheads + mirror, 4 sensors (trained on 4)", "limbheads+mirror", FOUR, None, "offline"),
+    ("limbheads + mirror 8-sensor model, right-leg controller dropped at run time",
+     "limbheads+mirror", None, DROP6, "offline"),
+    ("limbheads + mirror 8-sensor model, Nunchuks dropped at run time", "limbheads+mirror",
+     None, DROP4, "offline"),
+    ("xie2008 + mirrored clips", "xie2008+mirror", None, None, "offline"),
     ("xie2008, 6 sensors (trained on 6)", "xie2008", SIX, None, "offline"),
     ("xie2008, 4 sensors (trained on 4)", "xie2008", FOUR, None, "offline"),
 ]
@@ -77,12 +79,20 @@ def main() -> int:
     hids = [str(test / f"{p.stem}.hid") for p in sp["test"]]
     rows = ROWS if not a.quick else [r for r in ROWS if r[2] is None and r[3] is None]
     results = []
+    dbm = work / f"train_{a.profile}_{a.seed}_mirror.npz"
+    if any(r[1].endswith("+mirror") for r in rows) and not dbm.exists():
+        t = time.monotonic()
+        sh([*exe, "database", "--bvh", *map(str, sp["train"]), "--out", str(dbm),
+            "--profile", a.profile, "--seed", str(a.seed), "--mirror"], log)
+        timings["database mirror"] = time.monotonic() - t
     for label, method, sensors, drop, smooth in rows:
-        tag = method + ("" if not sensors else f"_{len(sensors.split(','))}")
+        tag = method.replace("+", "_") + ("" if not sensors else f"_{len(sensors.split(','))}")
         model = work / f"{tag}.npz"
         if not model.exists():
             t = time.monotonic()
-            cmd = [*exe, "train", "--database", str(db), "--method", method, "--out", str(model),
+            base = method.split("+")[0]
+            dbs = [str(db), str(dbm)] if method.endswith("+mirror") else [str(db)]
+            cmd = [*exe, "train", "--database", *dbs, "--method", base, "--out", str(model),
                    "--seed", "0"]
             if sensors:
                 cmd += ["--sensors", sensors]
@@ -113,7 +123,8 @@ def main() -> int:
         gain = 100.0 * (1.0 - o["angle_err_deg"] / ref)
         print(f"| {label} | {n} | " + " | ".join(cells) + f" | {gain:+.1f} % |")
     per = {lbl: {c["clip"]: c["angle_err_deg"] for c in r["clips"]} for lbl, r in results}
-    main_rows = [lbl for lbl in ("limbheads (default)", "limbnet (global ensemble only)",
+    main_rows = [lbl for lbl in ("limbheads + mirrored clips (default)",
+                                 "limbheads, no mirroring", "limbnet (global ensemble only)",
                                  "xie2008", "knn", "ridge", "mean pose")
                  if lbl in per]
     print("\nPer clip, angle_err_deg (offline):\n")

@@ -166,8 +166,11 @@ def pairs_from_synthesis(take: Take, *, layout: SensorLayout, profile: ErrorProf
 
 def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "realistic",
                    seed: int = 0, layout: SensorLayout = DEFAULT_LAYOUT,
-                   progress: Progress | None = None) -> Database:
+                   progress: Progress | None = None, mirror: bool = False) -> Database:
     """Build a database from mocap clips with sensors synthesised by the simulated controllers.
+
+    With ``mirror`` every clip is reflected left-right first (``sensors.mirror``): the same
+    motions performed with the other hand and foot, for augmentation.
 
     Each clip gets its own seed derived from ``seed`` and its position, so adding a clip does
     not change the others' sensor errors... only their order does.
@@ -180,9 +183,14 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
         if progress:
             progress(i, len(paths), str(p))
         take = load_take(p)
+        if mirror:
+            from .sensors.mirror import mirror_take
+
+            take = mirror_take(take)
         if skeleton is None:
             skeleton = take.skeleton
-        clip_seed = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+        clip_seed = int(np.random.SeedSequence([seed, i, int(mirror)]).generate_state(1)[0]
+                        if mirror else np.random.SeedSequence([seed, i]).generate_state(1)[0])
         sensors, fresh, ti = pairs_from_synthesis(take, layout=layout, profile=prof,
                                                   seed=clip_seed)
         parts.append((sensors, fresh, take.pose.local_rotations[ti],

@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DB.npz", help="output database")
     p.add_argument("--profile", default="realistic", choices=sorted(PROFILES))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mirror", action="store_true",
+                   help="mirror every clip left-right before synthesis (augmentation)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     if args.hid:
         db = build_from_recordings(args.bvh, args.hid, progress=report)
     else:
-        db = build_from_bvh(args.bvh, profile=args.profile, seed=args.seed, progress=report)
+        db = build_from_bvh(args.bvh, profile=args.profile, seed=args.seed, progress=report,
+                            mirror=args.mirror)
     db.save(args.out)
     print(f"{args.out}: {db.n_frames} frames from {len(db.clips)} clips, "
           f"{len(db.layout)} sensors, {db.skeleton.n_joints} joints")

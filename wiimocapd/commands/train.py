@@ -28,6 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="use prebuilt database(s) instead (several are concatenated)")
     p.add_argument("--sessions", type=int, default=1, metavar="K",
                    help="synthesise K sensor sessions per clip (seeds SEED..SEED+K-1)")
+    p.add_argument("--mirror", action="store_true",
+                   help="also train on every clip mirrored left-right (synthesised sensors)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
                    help=f"pose model (default: {DEFAULT_METHOD})")
@@ -69,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         if args.sessions < 1:
             raise ConfigError(f"--sessions: expected >= 1, got {args.sessions}")
         db = Database.concat([build_from_bvh(args.bvh, profile=args.profile, seed=args.seed + k,
-                                             progress=progress_printer("database"))
+                                             progress=progress_printer("database"), mirror=m)
+                              for m in ((False, True) if args.mirror else (False,))
                               for k in range(args.sessions)])
     sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None
     t0 = time.monotonic()
