@@ -80,6 +80,18 @@ class SensorLayout:
             self.index(n)
         return SensorLayout(self.name, tuple(s for s in self.sensors if s.name in wanted))
 
+    def slots(self) -> list[int]:
+        """Controller slots the layout uses, in order."""
+        return sorted({s.slot for s in self.sensors})
+
+    def slot_sensors(self, slot: int) -> tuple[int | None, int | None]:
+        """Frame positions of the Wii Remote and the Nunchuk of a slot (None if not worn)."""
+        remote = next((i for i, s in enumerate(self.sensors)
+                       if s.slot == slot and s.kind == "remote"), None)
+        nunchuk = next((i for i, s in enumerate(self.sensors)
+                        if s.slot == slot and s.kind == "nunchuk"), None)
+        return remote, nunchuk
+
     def feature_columns(self, names: tuple[str, ...] | None = None) -> NDArray[np.int64]:
         """Column indices into a 3-per-sensor feature vector for ``names`` (default: all)."""
         idx = [self.index(n) for n in (names or self.names)]

@@ -27,10 +27,7 @@ def replay_frames(recording: Recording, layout: SensorLayout = DEFAULT_LAYOUT
     buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
     links = []
     for slot, tr in enumerate(replay_transports(recording)):
-        r_idx = next((i for i, s in enumerate(layout.sensors)
-                      if s.slot == slot and s.kind == "remote"), None)
-        n_idx = next((i for i, s in enumerate(layout.sensors)
-                      if s.slot == slot and s.kind == "nunchuk"), None)
+        r_idx, n_idx = layout.slot_sensors(slot)
         links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
                                     transport=tr))
     with structlog.testing.capture_logs():

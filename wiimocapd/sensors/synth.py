@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 import numpy as np
+import structlog
 from numpy.typing import NDArray
 
 from ..capture.link import ControllerLink
@@ -69,11 +70,8 @@ def _accel_sources(f_grid: NDArray[np.float64], t0_grid: float, layout: SensorLa
     """One acceleration source per controller slot: (remote, nunchuk) in g at device time t."""
     n_grid = f_grid.shape[0]
     sources = []
-    for slot in sorted({s.slot for s in layout.sensors}):
-        idx_r = [i for i, s in enumerate(layout.sensors) if s.slot == slot and s.kind == "remote"]
-        idx_n = [i for i, s in enumerate(layout.sensors) if s.slot == slot and s.kind == "nunchuk"]
-        ir = idx_r[0] if idx_r else None
-        inn = idx_n[0] if idx_n else None
+    for slot in layout.slots():
+        ir, inn = layout.slot_sensors(slot)
 
         def source(t: float, ir: int | None = ir, inn: int | None = inn
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
@@ -131,27 +129,20 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
         if writer is not None:
             writer.write_event(slot, r.t, r.data)
 
-    slots = sorted({s.slot for s in layout.sensors})
-    for k, slot in enumerate(slots):
+    for k, slot in enumerate(layout.slots()):
         clock = VirtualClock()
-        has_nunchuk = any(s.slot == slot and s.kind == "nunchuk" for s in layout.sensors)
+        r_idx, n_idx = layout.slot_sensors(slot)
         sim = SimulatedWiimote(
-            sources[k], clock=clock, index=slot, nunchuk=has_nunchuk,
+            sources[k], clock=clock, index=slot, nunchuk=n_idx is not None,
             rate_hz=profile.rate_hz, jitter_s=profile.jitter_s, loss=profile.loss,
             burst_rate_hz=profile.burst_rate_hz, burst_ms=profile.burst_stall_s * 1000.0,
             spike_rate=profile.spike_rate, random_state=int(rng.integers(1 << 31)))
         if writer is not None:
             writer.add_device(sim.info)
-        r_idx = next((i for i, s in enumerate(layout.sensors)
-                      if s.slot == slot and s.kind == "remote"), None)
-        n_idx = next((i for i, s in enumerate(layout.sensors)
-                      if s.slot == slot and s.kind == "nunchuk"), None)
         links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
                                     transport=sim, on_report=on_report))
         clocks.append(clock)
     t_end = take.times[-1] + offset_s + LEAD_S
-    import structlog
-
     with structlog.testing.capture_logs():  # per-device bring-up logs are noise here
         frames = list(run_timeline(links, buffer, t_end=t_end, device_clocks=clocks))
     if writer is not None:
