@@ -43,6 +43,25 @@ def test_build_save_load_round_trip(tmp_path):
     assert len(sub.clips) == 1 and set(sub.clip) == {0}
 
 
+def test_tempo_augmentation_resamples_the_take_and_its_sensors():
+    clip = [MOCAP / CLIPS[0]]
+    base = build_from_bvh(clip, profile="clean", seed=1)
+    slow = build_from_bvh(clip, profile="clean", seed=1, speed=0.5)
+    assert slow.clips[0]["name"].endswith("@0.5x")
+    assert abs(slow.n_frames - 2 * base.n_frames) <= 2
+    # the same poses, twice as slowly: every other frame of the slow take is a base frame
+    ang = quat.geodesic_angle(slow.quats[::2][: base.n_frames - 1].astype(float),
+                             base.quats[: base.n_frames - 1].astype(float))
+    assert np.degrees(np.median(ang)) < 1.0
+    # half the speed, a quarter of the motion accelerations: the sensors' deviation from
+    # gravity (|a| - 1 g) shrinks
+    dev = [np.abs(np.linalg.norm(d.sensors_g.reshape(-1, 8, 3), axis=-1) - 1).mean()
+           for d in (base, slow)]
+    assert dev[1] < 0.6 * dev[0]
+    with pytest.raises(ModelError, match="speed"):
+        build_from_bvh(clip, speed=0.0)
+
+
 def test_corrupt_database_refused(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 not really")

@@ -23,7 +23,7 @@ from .sensors.layout import DEFAULT_LAYOUT, SensorLayout
 from .sensors.profiles import ErrorProfile, get_profile
 from .sensors.synth import frames_for_take, synthesize_session
 from .sensors.takes import Take, load_take
-from .skeleton.jointset import JOINTS_18
+from .skeleton.jointset import JOINTS_18, Pose
 from .skeleton.kinematics import Skeleton
 
 DATABASE_FORMAT = "wiimocapd.database"
@@ -166,15 +166,20 @@ def pairs_from_synthesis(take: Take, *, layout: SensorLayout, profile: ErrorProf
 
 def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "realistic",
                    seed: int = 0, layout: SensorLayout = DEFAULT_LAYOUT,
-                   progress: Progress | None = None, mirror: bool = False) -> Database:
+                   progress: Progress | None = None, mirror: bool = False,
+                   speed: float = 1.0) -> Database:
     """Build a database from mocap clips with sensors synthesised by the simulated controllers.
 
     With ``mirror`` every clip is reflected left-right first (``sensors.mirror``): the same
-    motions performed with the other hand and foot, for augmentation.
+    motions performed with the other hand and foot, for augmentation. ``speed`` plays every
+    clip that many times faster (resampled, so a 0.8 is the same motion performed more slowly;
+    the synthesised accelerations change accordingly), for tempo augmentation.
 
     Each clip gets its own seed derived from ``seed`` and its position, so adding a clip does
     not change the others' sensor errors... only their order does.
     """
+    if not (np.isfinite(speed) and 0.25 <= speed <= 4.0):
+        raise ModelError(f"speed: expected a factor in [0.25, 4], got {speed}")
     prof = get_profile(profile)
     parts: list[tuple[Any, ...]] = []
     clips: list[dict[str, Any]] = []
@@ -182,15 +187,20 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
     for i, p in enumerate(paths):
         if progress:
             progress(i, len(paths), str(p))
-        take = load_take(p)
+        take = load_take(p, rate_hz=RATE_HZ / speed)
+        if speed != 1.0:
+            pose = take.pose
+            take = take.with_pose(Pose(pose.jointset, pose.local_rotations, pose.root_position,
+                                       1.0 / RATE_HZ), f"@{speed:g}x")
         if mirror:
             from .sensors.mirror import mirror_take
 
             take = mirror_take(take)
         if skeleton is None:
             skeleton = take.skeleton
-        clip_seed = int(np.random.SeedSequence([seed, i, int(mirror)]).generate_state(1)[0]
-                        if mirror else np.random.SeedSequence([seed, i]).generate_state(1)[0])
+        key = [seed, i] + ([int(mirror)] if mirror or speed != 1.0 else [])
+        key += [int(round(speed * 1000))] if speed != 1.0 else []
+        clip_seed = int(np.random.SeedSequence(key).generate_state(1)[0])
         sensors, fresh, ti = pairs_from_synthesis(take, layout=layout, profile=prof,
                                                   seed=clip_seed)
         parts.append((sensors, fresh, take.pose.local_rotations[ti],

@@ -22,6 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mirror", action="store_true",
                    help="mirror every clip left-right before synthesis (augmentation)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="F",
+                   help="play every clip F times faster before synthesis (tempo augmentation)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         db = build_from_recordings(args.bvh, args.hid, progress=report)
     else:
         db = build_from_bvh(args.bvh, profile=args.profile, seed=args.seed, progress=report,
-                            mirror=args.mirror)
+                            mirror=args.mirror, speed=args.speed)
     db.save(args.out)
     print(f"{args.out}: {db.n_frames} frames from {len(db.clips)} clips, "
           f"{len(db.layout)} sensors, {db.skeleton.n_joints} joints")

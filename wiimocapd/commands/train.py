@@ -30,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="synthesise K sensor sessions per clip (seeds SEED..SEED+K-1)")
     p.add_argument("--mirror", action="store_true",
                    help="also train on every clip mirrored left-right (synthesised sensors)")
+    p.add_argument("--speeds", metavar="F,...",
+                   help="also train on every clip played F times faster, e.g. 0.8,1.25 "
+                        "(tempo augmentation; with --mirror, the mirrored clips too)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
                    help=f"pose model (default: {DEFAULT_METHOD})")
@@ -56,6 +59,24 @@ def _params(items: list[str]) -> dict[str, object]:
     return out
 
 
+def _speeds(text: str | None) -> list[float]:
+    from ..errors import ConfigError
+
+    out = []
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        try:
+            v = float(item)
+        except ValueError:
+            raise ConfigError(f"--speeds: expected comma-separated factors, got {item!r}") from None
+        if not 0.25 <= v <= 4.0:
+            raise ConfigError(f"--speeds: expected factors in [0.25, 4], got {v}")
+        if v != 1.0:
+            out.append(v)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from ..database import Database, build_from_bvh, build_from_recordings
     from ..errors import ConfigError
@@ -70,8 +91,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         if args.sessions < 1:
             raise ConfigError(f"--sessions: expected >= 1, got {args.sessions}")
+        speeds = [1.0] + _speeds(args.speeds)
         db = Database.concat([build_from_bvh(args.bvh, profile=args.profile, seed=args.seed + k,
-                                             progress=progress_printer("database"), mirror=m)
+                                             progress=progress_printer("database"), mirror=m,
+                                             speed=v)
+                              for v in speeds
                               for m in ((False, True) if args.mirror else (False,))
                               for k in range(args.sessions)])
     sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None

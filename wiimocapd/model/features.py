@@ -68,6 +68,8 @@ def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -
     (joint 0) is made exactly tilt-only (no rotation about world up), whatever the regressor
     produced, so the wire format's ``root_tilt_only`` holds.
     """
+    if len(vectors) == 1:
+        return _decode_pose(np.asarray(vectors[0], dtype=np.float64), reference)[None]
     v = np.asarray(vectors, dtype=np.float64).reshape(len(vectors), -1, 4)
     n = np.sqrt(np.einsum("nji,nji->nj", v, v))
     if (n > 1e-9).all():
@@ -78,6 +80,30 @@ def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -
     q[:, 0] = _strip_heading_y(q[:, 0])
     d = np.einsum("nji,ji->nj", q, reference)
     if (d < 0).any():
+        q[d < 0] *= -1.0
+    return q
+
+
+_ONES4 = np.ones(4)
+
+
+def _decode_pose(vector: NDArray[np.float64], reference: NDArray[np.float64]
+                 ) -> NDArray[np.float64]:
+    """:func:`decode_poses` for one frame, the live path: the same operations in ~10 numpy
+    calls (row sums as products with a ones vector, the root in Python floats)."""
+    q = vector.reshape(-1, 4)
+    n = np.sqrt(np.square(q) @ _ONES4)
+    if n.min() > 1e-9:
+        q = q / n[:, None]
+    else:
+        ok = (n > 1e-9)[:, None]
+        q = np.where(ok, q / np.where(ok, n[:, None], 1.0), reference)
+    w, x, y, z = q[0].tolist()
+    h = math.sqrt(w * w + y * y)
+    aw, ay = (w / h, -y / h) if h > 1e-12 else (1.0, 0.0)
+    q[0] = (aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x)
+    d = (q * reference) @ _ONES4
+    if d.min() < 0:
         q[d < 0] *= -1.0
     return q
 

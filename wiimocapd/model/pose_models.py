@@ -428,7 +428,18 @@ class _MLP:
               rng: np.random.Generator, augment: Callable[[NDArray[np.float64],
                                                            np.random.Generator],
                                                           NDArray[np.float64]] | None = None,
-              progress: Callable[[int, int], None] | None = None) -> _MLP:
+              progress: Callable[[int, int], None] | None = None,
+              loss: str = "mse", group: int = 4, huber: float = 0.05) -> _MLP:
+        """``loss="mse"``: mean squared error. ``loss="joint"``: the mean over joints (groups of
+        ``group`` columns) of the Euclidean distance per joint, smoothed below ``huber``
+        (sqrt(d² + huber²)); on hemisphere-aligned quaternions that distance is the chordal
+        distance, ~ half the joint angle, so this loss is the reported mean angle error and its
+        minimiser is the conditional median pose instead of the mean (better when the sensors
+        leave a joint ambiguous)."""
+        if loss not in ("mse", "joint"):
+            raise ValueError(f"loss: expected 'mse' or 'joint', got {loss!r}")
+        if loss == "joint" and Y.shape[1] % group:
+            raise ValueError(f"loss='joint': {Y.shape[1]} targets are not groups of {group}")
         sizes = [X.shape[1], *hidden, Y.shape[1]]
         Ws = [rng.normal(0, np.sqrt(2.0 / a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
         Ws[-1] *= 0.1
@@ -456,7 +467,14 @@ class _MLP:
                     h = np.maximum(h @ Ws[i] + bs[i], 0.0)
                     hs.append(h)
                 out = h @ Ws[-1] + bs[-1]
-                g = (2.0 / len(idx)) * (out - yb) / yb.shape[1]
+                e = out - yb
+                if loss == "mse":
+                    g = (2.0 / len(idx)) * e / yb.shape[1]
+                else:
+                    m = len(idx)
+                    eg = e.reshape(m, -1, group)
+                    dist = np.sqrt(np.einsum("njk,njk->nj", eg, eg) + huber * huber)
+                    g = (eg / dist[..., None]).reshape(m, -1) / (m * eg.shape[1])
                 gW: list[NDArray[np.float64]] = [None] * L  # type: ignore[list-item]
                 gb: list[NDArray[np.float64]] = [None] * L  # type: ignore[list-item]
                 for i in range(L - 1, -1, -1):
@@ -487,6 +505,101 @@ class _MLP:
         return h @ self.Ws[-1] + self.bs[-1]
 
 
+class _NetBank:
+    """Several ReLU MLPs of equal depth evaluated as one network, for the per-frame step.
+
+    A *unit* is one MLP whose first layer is already expressed over the full input row and whose
+    output layer is already de-standardised, weighted and aimed at output columns ``cols``.
+    Units are packed first-fit into ``B`` blocks of the widest unit's layer widths (two 128-wide
+    limb nets share one 256-wide block, block-diagonally), so a frame is: one GEMV for every
+    first layer, one batched matmul per hidden layer, one GEMV for every output layer into the
+    summed output. That is ~10 numpy calls whatever the ensemble, which is what the single-frame
+    time is made of; the zero padding costs a few per cent more multiply-adds.
+    """
+
+    def __init__(self, n_in: int, const: NDArray[np.float64],
+                 units: list[tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
+                                   NDArray[np.intp]]]) -> None:
+        depth = {len(Ws) for Ws, _, _ in units}
+        if len(depth) != 1:
+            raise ModelError("networks of one model must have the same number of layers")
+        widths = [[W.shape[1] for W in Ws[:-1]] for Ws, _, _ in units]
+        H = [max(w[j] for w in widths) for j in range(len(widths[0]))]
+        bins: list[list[int]] = []  # used width per layer
+        place: list[tuple[int, list[int]]] = []  # (block, offset per layer) per unit
+        for w in widths:
+            for b, used in enumerate(bins):
+                if all(u + x <= h for u, x, h in zip(used, w, H)):
+                    place.append((b, list(used)))
+                    bins[b] = [u + x for u, x in zip(used, w)]
+                    break
+            else:
+                place.append((len(bins), [0] * len(w)))
+                bins.append(list(w))
+        B, f32 = len(bins), np.float32
+        n_out = len(const)
+        W0 = np.zeros((n_in, B * H[0]))
+        b0 = np.zeros(B * H[0])
+        Wh = [np.zeros((B, H[j - 1], H[j])) for j in range(1, len(H))]
+        bh = [np.zeros((B, 1, H[j])) for j in range(1, len(H))]
+        Wo = np.zeros((B * H[-1], n_out))
+        bo = np.array(const, dtype=np.float64)
+        for (Ws, bs, cols), w, (b, off) in zip(units, widths, place):
+            c0 = b * H[0] + off[0]
+            W0[:, c0:c0 + w[0]] = Ws[0]
+            b0[c0:c0 + w[0]] = bs[0]
+            for j in range(1, len(H)):
+                Wh[j - 1][b, off[j - 1]:off[j - 1] + w[j - 1], off[j]:off[j] + w[j]] = Ws[j]
+                bh[j - 1][b, 0, off[j]:off[j] + w[j]] = bs[j]
+            r0 = b * H[-1] + off[-1]
+            Wo[np.ix_(np.arange(r0, r0 + w[-1]), cols)] += Ws[-1]
+            bo[cols] += bs[-1]
+        self.B, self.H = B, H
+        self.W0, self.b0 = W0.astype(f32), b0.astype(f32)
+        self.Wh = [w.astype(f32) for w in Wh]
+        self.bh = [b.astype(f32) for b in bh]
+        self.Wo, self.bo = Wo.astype(f32), bo
+
+    def __call__(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
+        n = len(X)
+        h = X @ self.W0
+        h += self.b0
+        np.maximum(h, 0.0, out=h)
+        for j, (Wm, b) in enumerate(zip(self.Wh, self.bh)):
+            g = np.matmul(h.reshape(n, self.B, self.H[j]).transpose(1, 0, 2), Wm)
+            g += b
+            np.maximum(g, 0.0, out=g)
+            h = g.transpose(1, 0, 2).reshape(n, -1)
+        out = (h @ self.Wo).astype(np.float64)
+        out += self.bo
+        return out
+
+
+def _sensor_augment(col_sensor: NDArray[np.intp], s: int, p: dict[str, Any]
+                    ) -> Callable[[NDArray[np.float64], np.random.Generator], NDArray[np.float64]]:
+    """Per-batch training augmentation of a network input row: data columns (``col_sensor``
+    gives each one's sensor) get Gaussian noise of ``noise_sd``, then each controller (Wii Remote
+    + Nunchuk, sensors ``2c`` and ``2c+1``) is dropped with ``p_drop_controller`` and each
+    Nunchuk alone with ``p_drop_nunchuk``: its columns set to 0 (the training mean) and its
+    availability bit, one per sensor after the data columns, to 0."""
+    nd = len(col_sensor)
+    ctrl = np.arange(s) // 2
+    nunchuk = (np.arange(s) % 2) == 1
+    n_ctrl = int(ctrl.max()) + 1
+    pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
+
+    def augment(xb: NDArray[np.float64], r: np.random.Generator) -> NDArray[np.float64]:
+        xb = xb.copy()
+        m = len(xb)
+        xb[:, :nd] += r.normal(0.0, sd, (m, nd))
+        keep = ~((r.random((m, n_ctrl)) < pc)[:, ctrl] | ((r.random((m, s)) < pn) & nunchuk))
+        xb[:, :nd] *= keep[:, col_sensor]
+        xb[:, nd:nd + s] = keep
+        return xb
+
+    return augment
+
+
 class LimbNet(PoseMethod):
     """The default model: an ensemble of small MLPs on a causal 0.5 s sensor window.
 
@@ -515,7 +628,7 @@ class LimbNet(PoseMethod):
         return {"lags": [0, 3, 6, 10, 15, 20, 30], "hidden": [256, 256], "n_nets": 3,
                 "epochs": 30, "lr": 2e-3, "batch": 256, "weight_decay": 1e-5,
                 "noise_sd": 0.1, "p_drop_controller": 0.1, "p_drop_nunchuk": 0.03,
-                "target_scale": "global"}
+                "target_scale": "global", "loss": "mse"}
 
     def __init__(self, **params: Any) -> None:
         super().__init__(**params)
@@ -536,21 +649,8 @@ class LimbNet(PoseMethod):
                        else np.maximum(Y.std(axis=0), 1e-3))
         Ys = (Y - self.y_mean_) / self.y_std_
         X = self._inputs(W, np.ones((n, s), bool))
-        # controller of each sensor: slot pairs in layout order (remote, nunchuk) -> sensor//2
-        ctrl = np.arange(s) // 2
-        nunchuk = (np.arange(s) % 2) == 1
-        n_ctrl = int(ctrl.max()) + 1
-        pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
-
-        def augment(xb: NDArray[np.float64], r: np.random.Generator) -> NDArray[np.float64]:
-            xb = xb.copy()
-            m = len(xb)
-            xb[:, : L * d] += r.normal(0.0, sd, (m, L * d))
-            drop = (r.random((m, n_ctrl)) < pc)[:, ctrl] | ((r.random((m, s)) < pn) & nunchuk)
-            keep = ~drop
-            xb[:, : L * d] *= np.tile(np.repeat(keep, 3, axis=1), (1, L))
-            xb[:, L * d:] = keep
-            return xb
+        # sensors are in layout order, slot pairs (Wii Remote, Nunchuk): controller = sensor // 2
+        augment = _sensor_augment(np.tile(np.arange(d) // 3, L), s, p)
 
         self.nets_: list[_MLP] = []
         k = int(p["n_nets"])
@@ -560,7 +660,8 @@ class LimbNet(PoseMethod):
                     progress(i * E + e - 1, k * E, f"net {i + 1}/{k} epoch {e}/{E}")
             self.nets_.append(_MLP.train(X, Ys, tuple(p["hidden"]), int(p["epochs"]),
                                          float(p["lr"]), int(p["batch"]),
-                                         float(p["weight_decay"]), rng, augment, prog))
+                                         float(p["weight_decay"]), rng, augment, prog,
+                                         loss=str(p["loss"])))
         # weights are stored as float32: round now so save -> load predicts identically
         for net in self.nets_:
             net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
@@ -568,22 +669,22 @@ class LimbNet(PoseMethod):
         self._fold()
         return self
 
-    def _fold(self) -> None:
-        """Stack the ensemble for inference: one wide first layer, batched hidden/output layers,
-        the output de-standardisation and the 1/n_nets average folded into the last layer.
-        Inference runs in float32 (the stored precision of the weights): a frame is then a
-        ~0.8 MB read of weights instead of 1.6 MB, which is what bounds the live step time."""
+    def _units(self, col_factor: NDArray[np.float64]) -> tuple[
+            NDArray[np.float64], list[tuple[list[NDArray[np.float64]],
+                                            list[NDArray[np.float64]], NDArray[np.intp]]]]:
+        """The ensemble as bank units: output de-standardised, averaged over the networks and
+        scaled per column by ``col_factor``; returns (constant output, units)."""
         k = len(self.nets_)
-        f32 = np.float32
-        self._W0 = np.concatenate([n.Ws[0] for n in self.nets_], axis=1).astype(f32)
-        self._b0 = np.concatenate([n.bs[0] for n in self.nets_]).astype(f32)
-        nl = len(self.nets_[0].Ws)
-        self._Wh = [np.stack([n.Ws[j] for n in self.nets_]).astype(f32) for j in range(1, nl - 1)]
-        self._bh = [np.stack([n.bs[j] for n in self.nets_])[:, None, :].astype(f32)
-                    for j in range(1, nl - 1)]
-        self._Wo = np.stack([n.Ws[-1] * self.y_std_ / k for n in self.nets_]).astype(f32)
-        self._bo = (self.y_mean_ + sum(n.bs[-1] for n in self.nets_) * self.y_std_ / k)
-        self._k = k
+        sc = self.y_std_ * col_factor / k
+        cols = np.arange(len(self.y_mean_), dtype=np.intp)
+        units = [([*n.Ws[:-1], n.Ws[-1] * sc], [*n.bs[:-1], n.bs[-1] * sc], cols)
+                 for n in self.nets_]
+        return self.y_mean_ * col_factor, units
+
+    def _fold(self) -> None:
+        """Build the inference bank (float32, the stored precision of the weights)."""
+        const, units = self._units(np.ones(len(self.y_mean_)))
+        self._bank = _NetBank(units[0][0][0].shape[0], const, units)
 
     @staticmethod
     def _input_row(W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float32]:
@@ -595,23 +696,8 @@ class LimbNet(PoseMethod):
         X[:, nw:] = avail
         return X
 
-    def _global(self, h: NDArray[np.float32], n: int) -> NDArray[np.float64]:
-        """Global ensemble from its first-layer pre-activations (n, k * hidden)."""
-        np.maximum(h, 0.0, out=h)
-        h = h.reshape(n, self._k, -1).transpose(1, 0, 2)  # (k, n, hidden)
-        for Wm, b in zip(self._Wh, self._bh):
-            h = np.matmul(h, Wm)
-            h += b
-            np.maximum(h, 0.0, out=h)
-        out = np.matmul(h, self._Wo).sum(axis=0, dtype=np.float64)
-        out += self._bo
-        return out
-
     def predict(self, W, avail):  # type: ignore[no-untyped-def]
-        X = self._input_row(W, avail)
-        h = X @ self._W0
-        h += self._b0
-        return self._global(h, len(W)), np.full(len(W), -1)
+        return self._bank(self._input_row(W, avail)), np.full(len(W), -1)
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
@@ -669,6 +755,7 @@ class LimbHeads(LimbNet):
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
         return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
+                "limb_augment": "fixed",
                 "sensor_names": [], "joint_names": []}
 
     def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
@@ -707,19 +794,26 @@ class LimbHeads(LimbNet):
         self.limb_nets_: list[_MLP] = []
         self.limb_scale_: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
         for own, cols in self.plan_:
-            # one fixed draw of noise and controller dropout per limb network (its inputs are a
-            # slice of the window, so the per-batch augmentation of LimbNet does not apply)
-            Wn = W + 0.0
-            m = len(Wn)
-            Wn += rng.normal(0.0, sd, Wn.shape)
-            drop = (rng.random((m, n_ctrl)) < pc)[:, ctrl] | ((rng.random((m, s)) < pn) & nunchuk)
-            keep = ~drop
-            Wn *= np.repeat(keep, 3, axis=1)[:, None, :]
-            Xl = self._limb_inputs(Wn, keep, own)
+            oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
+            if p["limb_augment"] == "batch":
+                Xl = self._limb_inputs(W, np.ones((n, s), bool), own)
+                aug = _sensor_augment(np.concatenate([np.tile(oc // 3, L), np.arange(d) // 3]),
+                                      s, p)
+            else:  # "fixed": one draw of noise and dropout for the whole run (version 1)
+                Wn = W + 0.0
+                m = len(Wn)
+                Wn += rng.normal(0.0, sd, Wn.shape)
+                drop = ((rng.random((m, n_ctrl)) < pc)[:, ctrl]
+                        | ((rng.random((m, s)) < pn) & nunchuk))
+                keep = ~drop
+                Wn *= np.repeat(keep, 3, axis=1)[:, None, :]
+                Xl = self._limb_inputs(Wn, keep, own)
+                aug = None
             Yl = Y[:, cols]
             ym, ys = Yl.mean(axis=0), max(float(np.sqrt(np.mean(Yl.var(axis=0)))), 1e-3)
             net = _MLP.train(Xl, (Yl - ym) / ys, tuple(p["limb_hidden"]), int(p["epochs"]),
-                             float(p["lr"]), int(p["batch"]), float(p["weight_decay"]), rng)
+                             float(p["lr"]), int(p["batch"]), float(p["weight_decay"]), rng,
+                             aug, loss=str(p["loss"]))
             net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
             net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
             self.limb_nets_.append(net)
@@ -728,75 +822,31 @@ class LimbHeads(LimbNet):
         return self
 
     def _fold(self) -> None:
-        """Fold the limb networks into LimbNet's stacked inference: their first layers become
-        extra columns of the one wide first-layer matrix over the full input row (each limb's
-        own-sensor window and lag-0 context are scattered to the matching input columns), the
-        hidden and output layers are batched (outputs zero-padded to the widest limb)."""
-        super()._fold()
+        """One bank for the global ensemble and the limb networks: each limb network's first
+        layer is scattered to the input columns it reads (its own-sensor window, every sensor
+        at lag 0, the availability bits); on a limb's columns the global output is weighted by
+        ``1 - alpha`` and the limb network's by ``alpha``."""
         if not getattr(self, "limb_nets_", None):
-            self._n_limb = 0
-            return
-        f32 = np.float32
+            return super()._fold()
+        a = float(self.params["alpha"])
         L = len(self.lags)
-        n_in = self._W0.shape[0]
+        n_in = self.nets_[0].Ws[0].shape[0]
         s = n_in // (3 * L + 1)
         d = 3 * s
-        firsts, b0s = [], []
-        for (own, _cols), net in zip(self.plan_, self.limb_nets_):
+        factor = np.ones(len(self.y_mean_))
+        for _own, cols in self.plan_:
+            factor[cols] = 1.0 - a
+        const, units = self._units(factor)
+        for (own, cols), net, (ym, ys) in zip(self.plan_, self.limb_nets_, self.limb_scale_):
             oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
             src = [li * d + c for li in range(L) for c in oc]  # own window
             src += list(range(d))  # every sensor at lag 0
             src += [L * d + j for j in range(s)]  # availability
             full = np.zeros((n_in, net.Ws[0].shape[1]))
             np.add.at(full, np.asarray(src), net.Ws[0])
-            firsts.append(full)
-            b0s.append(net.bs[0])
-        self._n_glob = self._W0.shape[1]
-        self._W0 = np.concatenate([self._W0, *[w.astype(f32) for w in firsts]], axis=1)
-        self._b0 = np.concatenate([self._b0, *[b.astype(f32) for b in b0s]])
-        nl = len(self.limb_nets_[0].Ws)
-        self._lWh = [np.stack([n.Ws[j] for n in self.limb_nets_]).astype(f32)
-                     for j in range(1, nl - 1)]
-        self._lbh = [np.stack([n.bs[j] for n in self.limb_nets_])[:, None, :].astype(f32)
-                     for j in range(1, nl - 1)]
-        width = max(len(c) for _, c in self.plan_)
-        hid = self.limb_nets_[0].Ws[-1].shape[0]
-        a = float(self.params["alpha"])
-        Wo = np.zeros((len(self.plan_), hid, width))
-        bo = np.zeros((len(self.plan_), 1, width))
-        keep, cols = [], []
-        for i, ((_own, c), net, (ym, ys)) in enumerate(zip(self.plan_, self.limb_nets_,
-                                                           self.limb_scale_)):
-            Wo[i, :, :len(c)] = net.Ws[-1] * ys * a  # de-standardise and weight by alpha
-            bo[i, 0, :len(c)] = (net.bs[-1] * ys + ym) * a
-            keep.extend(i * width + np.arange(len(c)))
-            cols.extend(c)
-        self._lWo, self._lbo = Wo.astype(f32), bo.astype(f32)
-        self._l_keep = np.asarray(keep, dtype=np.intp)
-        self._l_cols = np.asarray(cols, dtype=np.intp)
-        self._n_limb = len(self.plan_)
-
-    def predict(self, W, avail):  # type: ignore[no-untyped-def]
-        n = len(W)
-        X = self._input_row(W, avail)
-        h = X @ self._W0
-        h += self._b0
-        if not self._n_limb:
-            return self._global(h, n), np.full(n, -1)
-        out = self._global(h[:, :self._n_glob], n)
-        g = h[:, self._n_glob:]
-        np.maximum(g, 0.0, out=g)
-        g = g.reshape(n, self._n_limb, -1).transpose(1, 0, 2)  # (limbs, n, hidden)
-        for Wm, b in zip(self._lWh, self._lbh):
-            g = np.matmul(g, Wm)
-            g += b
-            np.maximum(g, 0.0, out=g)
-        limb = np.matmul(g, self._lWo)
-        limb += self._lbo  # (limbs, n, width)
-        limb = limb.transpose(1, 0, 2).reshape(n, -1)[:, self._l_keep]
-        out[:, self._l_cols] *= 1.0 - float(self.params["alpha"])
-        out[:, self._l_cols] += limb
-        return out, np.full(n, -1)
+            units.append(([full, *net.Ws[1:-1], net.Ws[-1] * ys * a],
+                          [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols))
+        self._bank = _NetBank(n_in, const, units)
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a = super().to_arrays()

@@ -120,14 +120,32 @@ class CausalLowPass(BaseEstimator):
 
     def reset(self) -> None:
         """Forget the state; the next frame restarts the filter."""
-        self.__dict__.pop("_zi", None)
-        self.__dict__.pop("_sos", None)
+        for k in ("_zi", "_sos", "_S", "_M"):
+            self.__dict__.pop(k, None)
 
     def _start(self, x0: NDArray[np.float64]) -> None:
         """Create the state from the first frame."""
         self._sos = _butter_sos(self.cutoff_hz, self.rate_hz, self.order)
-        # zi: (n_sections, 2, n_features), steady state for a constant x0
-        self._zi = signal.sosfilt_zi(self._sos)[:, :, None] * x0[None, None, :]
+        ns = len(self._sos)
+        # per-frame state-space form of the cascade: [y, z'] = M @ [x, z], with z the sosfilt
+        # state (n_sections, 2) flattened; one matmul per frame instead of ~8 ops per section.
+        # M is read off the direct-form II transposed recursion applied to unit vectors.
+        M = np.zeros((1 + 2 * ns, 1 + 2 * ns))
+        for k in range(1 + 2 * ns):
+            u = np.zeros(1 + 2 * ns)
+            u[k] = 1.0
+            y, z = u[0], u[1:].reshape(ns, 2).copy()
+            for sec, (b0, b1, b2, _, a1, a2) in enumerate(self._sos):
+                out = b0 * y + z[sec, 0]
+                z[sec] = b1 * y - a1 * out + z[sec, 1], b2 * y - a2 * out
+                y = out
+            M[0, k] = y
+            M[1:, k] = z.reshape(-1)
+        self._M = M
+        # S = [x; z]; zi (n_sections, 2, n_features) is a view of it, started in steady state
+        self._S = np.empty((1 + 2 * ns, len(x0)))
+        self._zi = self._S[1:].reshape(ns, 2, len(x0))
+        self._zi[...] = signal.sosfilt_zi(self._sos)[:, :, None] * x0[None, None, :]
 
     def __call__(self, x: ArrayLike, t: float | None = None) -> NDArray[np.float64]:
         """Filter one frame (``t`` is accepted for interface symmetry and ignored: fixed rate).
@@ -143,21 +161,15 @@ class CausalLowPass(BaseEstimator):
         xa = np.asarray(x, dtype=np.float64)
         if xa.ndim != 1:
             raise ValueError(f"x: expected one frame of shape (n_features,), got {xa.shape}")
-        zi = self.__dict__.get("_zi")
-        if zi is None:
+        if self.__dict__.get("_zi") is None:
             self._start(xa)
-            zi = self._zi
-        elif zi.shape[2] != xa.shape[0]:
-            raise ValueError(f"x: expected {zi.shape[2]} features, got {xa.shape[0]}")
-        y = xa
-        # Direct form II transposed per section, exactly as scipy's sosfilt.
-        for s, (b0, b1, b2, _, a1, a2) in enumerate(self._sos):
-            z = zi[s]
-            out = b0 * y + z[0]
-            z[0] = b1 * y - a1 * out + z[1]
-            z[1] = b2 * y - a2 * out
-            y = out
-        return y
+        elif self._S.shape[1] != xa.shape[0]:
+            raise ValueError(f"x: expected {self._S.shape[1]} features, got {xa.shape[0]}")
+        S = self._S
+        S[0] = xa
+        T = self._M @ S
+        S[1:] = T[1:]
+        return T[0]
 
     def filter(self, X: ArrayLike) -> NDArray[np.float64]:
         """Filter a sequence, continuing from (and updating) the current state.
@@ -177,7 +189,7 @@ class CausalLowPass(BaseEstimator):
             self._start(Xa[0])
         elif self._zi.shape[2] != Xa.shape[1]:
             raise ValueError(f"X: expected {self._zi.shape[2]} features, got {Xa.shape[1]}")
-        Y, self._zi = signal.sosfilt(self._sos, Xa, axis=0, zi=self._zi)
+        Y, self._zi[...] = signal.sosfilt(self._sos, Xa, axis=0, zi=self._zi)
         return Y[:, 0] if one_d else Y
 
 

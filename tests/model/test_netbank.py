@@ -1,0 +1,96 @@
+"""The inference bank, the joint loss and the one-frame fast paths: each agrees with the plain
+computation it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wiimocapd.errors import ModelError
+from wiimocapd.model import features as F
+from wiimocapd.model.pose_models import _MLP, _NetBank, _sensor_augment
+
+
+def _net(rng, sizes):
+    Ws = [rng.normal(0, 1 / np.sqrt(a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
+    bs = [rng.normal(0, 0.1, b) for b in sizes[1:]]
+    return Ws, bs
+
+
+def _forward(Ws, bs, X):
+    h = X
+    for W, b in zip(Ws[:-1], bs[:-1]):
+        h = np.maximum(h @ W + b, 0.0)
+    return h @ Ws[-1] + bs[-1]
+
+
+def test_bank_equals_the_sum_of_its_networks_with_packing():
+    rng = np.random.default_rng(0)
+    n_in, n_out = 20, 12
+    units, want = [], np.zeros((50, n_out)) + 0.5
+    X = rng.normal(0, 1, (50, n_in)).astype(np.float32)
+    # two wide nets on every column, three narrow ones on column subsets (packed two per block)
+    for sizes, cols in (([n_in, 16, 16, n_out], np.arange(n_out)),
+                        ([n_in, 16, 16, n_out], np.arange(n_out)),
+                        ([n_in, 8, 8, 3], np.array([0, 5, 7])),
+                        ([n_in, 8, 8, 4], np.array([1, 2, 3, 11])),
+                        ([n_in, 8, 8, 2], np.array([5, 6]))):
+        Ws, bs = _net(rng, sizes)
+        units.append((Ws, bs, cols))
+        want[:, cols] += _forward(Ws, bs, X.astype(np.float64))
+    bank = _NetBank(n_in, np.full(n_out, 0.5), units)
+    assert bank.B == 4  # 2 wide + the narrow ones in 2 blocks of 16
+    got = bank(X)
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    one = np.concatenate([bank(X[i:i + 1]) for i in range(5)])
+    np.testing.assert_allclose(one, got[:5], atol=1e-6)
+
+
+def test_bank_refuses_networks_of_different_depth():
+    rng = np.random.default_rng(1)
+    a, b = _net(rng, [4, 8, 8, 2]), _net(rng, [4, 8, 2])
+    with pytest.raises(ModelError, match="same number of layers"):
+        _NetBank(4, np.zeros(2), [(*a, np.arange(2)), (*b, np.arange(2))])
+
+
+def test_joint_loss_fits_the_conditional_median_not_the_mean():
+    # one input, targets: 70 % at one 4-D point, 30 % far away. MSE -> the mean; the per-joint
+    # distance loss -> (near) the majority point, which minimises the mean distance.
+    rng = np.random.default_rng(2)
+    n = 2000
+    X = rng.normal(0, 1, (n, 3)) * 0.0 + 1.0
+    far = rng.random(n) < 0.3
+    Y = np.where(far[:, None], [[2.0, 0, 0, 0]], [[0.0, 0, 0, 0]])
+    kw = dict(hidden=(8,), epochs=40, lr=1e-2, batch=100, weight_decay=0.0)
+    mse = _MLP.train(X, Y, rng=np.random.default_rng(3), **kw)(X[:1])[0]
+    med = _MLP.train(X, Y, rng=np.random.default_rng(3), loss="joint", **kw)(X[:1])[0]
+    assert abs(mse[0] - 0.6) < 0.1
+    assert abs(med[0]) < 0.15
+    with pytest.raises(ValueError, match="loss"):
+        _MLP.train(X, Y, rng=rng, loss="l3", **kw)
+
+
+def test_sensor_augment_drops_whole_controllers_with_their_bits():
+    s = 4  # two controllers
+    col_sensor = np.tile(np.arange(3 * s) // 3, 2)  # two lags
+    aug = _sensor_augment(col_sensor, s, {"p_drop_controller": 0.5, "p_drop_nunchuk": 0.0,
+                                          "noise_sd": 0.0})
+    xb = np.ones((400, len(col_sensor) + s))
+    out = aug(xb, np.random.default_rng(4))
+    bits = out[:, -s:]
+    assert 0.3 < 1 - bits.mean() < 0.7
+    np.testing.assert_array_equal(bits[:, 0], bits[:, 1])  # remote and nunchuk together
+    np.testing.assert_array_equal(out[:, :-s], bits[:, col_sensor])
+    assert (xb == 1).all()  # input untouched
+
+
+def test_one_frame_decode_equals_the_batch_decode():
+    rng = np.random.default_rng(5)
+    ref = F.decode_poses(rng.normal(0, 1, (2, 72)), np.tile([1.0, 0, 0, 0], (18, 1)))[0]
+    V = rng.normal(0, 1, (40, 72))
+    V[3, 8:12] = 0.0  # a zero joint falls back to the reference
+    batch = F.decode_poses(V, ref)
+    for i in range(len(V)):
+        np.testing.assert_allclose(F.decode_poses(V[i:i + 1], ref), batch[i:i + 1],
+                                   atol=1e-15)
+    np.testing.assert_array_equal(batch[3, 2], ref[2])
