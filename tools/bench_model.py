@@ -32,6 +32,18 @@ def step_times(model, X: np.ndarray, repeat: int = 1) -> np.ndarray:
     return 1000.0 * np.asarray(out[50:])  # ms, without the first warm-up frames
 
 
+def predict_times(model, X: np.ndarray) -> np.ndarray:
+    """The method's forward pass alone on one precomputed window per frame (no windowing,
+    low-pass or quaternion decode: `step_times` has those)."""
+    W = model.windows(X)
+    out = []
+    for w in W:
+        t0 = time.perf_counter()
+        model.predict_window(w)
+        out.append(time.perf_counter() - t0)
+    return 1000.0 * np.asarray(out[50:])
+
+
 def replicate(db: Database, factor: int, rng: np.random.Generator) -> Database:
     """The database repeated ``factor`` times, sensors perturbed by 0.02 g white noise."""
     if factor == 1:
@@ -52,6 +64,8 @@ def main() -> int:
     ap.add_argument("--methods", default="limbheads,limbnet,xie2008,knn,ridge,mean")
     ap.add_argument("--scale-methods", default="limbheads,xie2008")
     ap.add_argument("--factors", default="1,4,16")
+    ap.add_argument("--no-augmented", action="store_true",
+                    help="skip training the default configuration (mirror + tempo clips)")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     if a.database:
@@ -64,8 +78,11 @@ def main() -> int:
         print(f"database: synthesised {len(paths)} clips, {db.n_frames} frames in "
               f"{time.monotonic() - t:.1f} s (simulated controllers + capture pipeline)")
     Xq = np.asarray(db.sensors_g[: min(3000, db.n_frames)], dtype=np.float64)
-    print("\n| method | train s (all clips) | step p50 ms | step p99 ms | batch frames/s |")
-    print("|---|---|---|---|---|")
+    print("\nstep = the live StreamingEstimator.step (window, predict, causal low-pass, decode to "
+          "unit quaternions);\npredict = the method's forward pass alone on one window\n")
+    print("| method | train s (all clips) | predict p50 ms | predict p99 ms | step p50 ms "
+          "| step p99 ms | batch frames/s |")
+    print("|---|---|---|---|---|---|---|")
     models = {}
     for m in a.methods.split(","):
         t = time.monotonic()
@@ -73,11 +90,26 @@ def main() -> int:
         tt = time.monotonic() - t
         models[m] = model
         st = step_times(model, Xq)
+        pt = predict_times(model, Xq)
         t = time.perf_counter()
         model.predict(np.asarray(db.sensors_g, dtype=np.float64), smooth="offline")
         fps = db.n_frames / (time.perf_counter() - t)
-        print(f"| {m} | {tt:.1f} | {np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} "
-              f"| {fps:,.0f} |", flush=True)
+        print(f"| {m} | {tt:.1f} | {np.percentile(pt, 50):.4f} | {np.percentile(pt, 99):.4f} "
+              f"| {np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} | {fps:,.0f} |",
+              flush=True)
+    if not a.no_augmented:
+        # the default configuration: every clip, its mirror image and two tempo variants
+        paths = sorted(Path(a.mocap).glob("*.bvh"))
+        t = time.monotonic()
+        aug = Database.concat([db] + [build_from_bvh(paths, profile="realistic", seed=0, **kw)
+                                      for kw in ({"mirror": True}, {"speed": 0.8},
+                                                 {"speed": 1.25})])
+        ts = time.monotonic() - t
+        t = time.monotonic()
+        train_model(aug, "limbheads", seed=0)
+        print(f"\ndefault configuration (limbheads on all {len(paths)} clips + mirror images + "
+              f"tempo 0.8x/1.25x, {aug.n_frames} frames): synthesis of the augmented clips "
+              f"{ts:.1f} s, training {time.monotonic() - t:.1f} s", flush=True)
     print("\nper-frame streaming step vs database size (training data replicated with 0.02 g "
           "noise;\nxie2008 clusters every 4*factor-th frame so gmcluster sees the same ~5.8k "
           "frames;\nlimbnet trains epochs/factor so the number of gradient steps is the same)\n")

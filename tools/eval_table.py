@@ -20,26 +20,36 @@ FOUR = "forearm_l,forearm_r,shin_l,shin_r"  # the four Wii Remotes, no Nunchuks
 DROP6 = "shin_r,thigh_r"
 DROP4 = "upperarm_l,upperarm_r,thigh_l,thigh_r"
 
-# (row label, method, --sensors for training, --drop-sensors at eval, --smooth)
+TEMPO = (0.8, 1.25)  # tempo augmentation: the training clips also played this many times faster
+
+# (row label, method[+mirror][+tempo], --sensors for training, --drop-sensors at eval, --smooth,
+#  --param overrides)
+DEFAULT = "limbheads+mirror+tempo"
 ROWS = [
-    ("limbheads + mirrored clips (default)", "limbheads+mirror", None, None, "offline"),
-    ("limbheads + mirrored clips, causal (live)", "limbheads+mirror", None, None, "causal"),
-    ("limbheads, no mirroring", "limbheads", None, None, "offline"),
-    ("limbnet (global ensemble only)", "limbnet", None, None, "offline"),
-    ("xie2008", "xie2008", None, None, "offline"),
-    ("xie2008, causal (live)", "xie2008", None, None, "causal"),
-    ("mean pose", "mean", None, None, "offline"),
-    ("ridge", "ridge", None, None, "offline"),
-    ("knn", "knn", None, None, "offline"),
-    ("limbheads + mirror, 6 sensors (trained on 6)", "limbheads+mirror", SIX, None, "offline"),
-    ("limbheads + mirror, 4 sensors (trained on 4)", "limbheads+mirror", FOUR, None, "offline"),
-    ("limbheads + mirror 8-sensor model, right-leg controller dropped at run time",
-     "limbheads+mirror", None, DROP6, "offline"),
-    ("limbheads + mirror 8-sensor model, Nunchuks dropped at run time", "limbheads+mirror",
-     None, DROP4, "offline"),
-    ("xie2008 + mirrored clips", "xie2008+mirror", None, None, "offline"),
-    ("xie2008, 6 sensors (trained on 6)", "xie2008", SIX, None, "offline"),
-    ("xie2008, 4 sensors (trained on 4)", "xie2008", FOUR, None, "offline"),
+    ("default: limbheads + mirrored + tempo-varied clips", DEFAULT, None, None, "offline", ()),
+    ("default, causal (live)", DEFAULT, None, None, "causal", ()),
+    ("default trained with MSE instead of the joint loss", DEFAULT, None, None, "offline",
+     ("loss=mse",)),
+    ("limbheads + mirrored clips (no tempo variants)", "limbheads+mirror", None, None,
+     "offline", ()),
+    ("limbheads, no augmentation", "limbheads", None, None, "offline", ()),
+    ("limbnet (global ensemble only)", "limbnet", None, None, "offline", ()),
+    ("xie2008", "xie2008", None, None, "offline", ()),
+    ("xie2008, causal (live)", "xie2008", None, None, "causal", ()),
+    ("mean pose", "mean", None, None, "offline", ()),
+    ("ridge", "ridge", None, None, "offline", ()),
+    ("knn", "knn", None, None, "offline", ()),
+    ("default, 6 sensors (trained on 6)", DEFAULT, SIX, None, "offline", ()),
+    ("default, 4 sensors (trained on 4)", DEFAULT, FOUR, None, "offline", ()),
+    ("default 8-sensor model, right-leg controller dropped at run time", DEFAULT, None, DROP6,
+     "offline", ()),
+    ("default 8-sensor model, Nunchuks dropped at run time", DEFAULT, None, DROP4, "offline",
+     ()),
+    ("xie2008 + mirrored clips", "xie2008+mirror", None, None, "offline", ()),
+    ("xie2008 + mirrored + tempo-varied clips", "xie2008+mirror+tempo", None, None, "offline",
+     ()),
+    ("xie2008, 6 sensors (trained on 6)", "xie2008", SIX, None, "offline", ()),
+    ("xie2008, 4 sensors (trained on 4)", "xie2008", FOUR, None, "offline", ()),
 ]
 
 
@@ -58,19 +68,16 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0, help="training database seed")
     ap.add_argument("--test-seed", type=int, default=1234, help="held-out recordings seed")
     ap.add_argument("--quick", action="store_true", help="only the 8-sensor rows")
+    ap.add_argument("--rows", type=int, nargs="+", metavar="I",
+                    help="only these rows (0-based indices into ROWS); the xie2008 row is "
+                         "always added as the reference")
     a = ap.parse_args()
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     log = work / "log.txt"
     exe = [sys.executable, "-m", "wiimocapd"]
     sp = split_paths(a.mocap)
-    db = work / f"train_{a.profile}_{a.seed}.npz"
     timings: dict[str, float] = {}
-    if not db.exists():
-        t = time.monotonic()
-        sh([*exe, "database", "--bvh", *map(str, sp["train"]), "--out", str(db),
-            "--profile", a.profile, "--seed", str(a.seed)], log)
-        timings["database"] = time.monotonic() - t
     test = work / f"test_{a.profile}_{a.test_seed}"
     if not test.exists():
         sh([*exe, "synth", *map(str, sp["test"]), "--out", str(test), "--profile", a.profile,
@@ -78,24 +85,40 @@ def main() -> int:
     gts = [str(test / f"{p.stem}.gt.bvh") for p in sp["test"]]
     hids = [str(test / f"{p.stem}.hid") for p in sp["test"]]
     rows = ROWS if not a.quick else [r for r in ROWS if r[2] is None and r[3] is None]
+    if a.rows:
+        rows = [r for i, r in enumerate(ROWS) if i in a.rows or r[0] == "xie2008"]
     results = []
-    dbm = work / f"train_{a.profile}_{a.seed}_mirror.npz"
-    if any(r[1].endswith("+mirror") for r in rows) and not dbm.exists():
-        t = time.monotonic()
-        sh([*exe, "database", "--bvh", *map(str, sp["train"]), "--out", str(dbm),
-            "--profile", a.profile, "--seed", str(a.seed), "--mirror"], log)
-        timings["database mirror"] = time.monotonic() - t
-    for label, method, sensors, drop, smooth in rows:
-        tag = method.replace("+", "_") + ("" if not sensors else f"_{len(sensors.split(','))}")
+
+    def database(kind: str) -> list[str]:
+        """Training databases of one augmentation: plain, mirror, or the tempo variants."""
+        extra = {"plain": [[]], "mirror": [["--mirror"]],
+                 "tempo": [["--speed", str(v)] for v in TEMPO]}[kind]
+        out = []
+        for flags in extra:
+            name = "_".join([f"train_{a.profile}_{a.seed}", *[f.strip("-") for f in flags]])
+            path = work / f"{name}.npz"
+            if not path.exists():
+                t = time.monotonic()
+                sh([*exe, "database", "--bvh", *map(str, sp["train"]), "--out", str(path),
+                    "--profile", a.profile, "--seed", str(a.seed), *flags], log)
+                timings[f"database {name}"] = time.monotonic() - t
+            out.append(str(path))
+        return out
+
+    for label, method, sensors, drop, smooth, params in rows:
+        base, *augs = method.split("+")
+        tag = "_".join([base, *augs] + ([str(len(sensors.split(",")))] if sensors else [])
+                       + [p.replace("=", "-") for p in params])
         model = work / f"{tag}.npz"
         if not model.exists():
             t = time.monotonic()
-            base = method.split("+")[0]
-            dbs = [str(db), str(dbm)] if method.endswith("+mirror") else [str(db)]
+            dbs = [p for kind in ["plain", *augs] for p in database(kind)]
             cmd = [*exe, "train", "--database", *dbs, "--method", base, "--out", str(model),
                    "--seed", "0"]
             if sensors:
                 cmd += ["--sensors", sensors]
+            for p in params:
+                cmd += ["--param", p]
             sh(cmd, log)
             timings[f"train {tag}"] = time.monotonic() - t
         out = work / f"eval_{tag}_{smooth}_{(drop or 'none').replace(',', '-')}.json"
@@ -123,8 +146,7 @@ def main() -> int:
         gain = 100.0 * (1.0 - o["angle_err_deg"] / ref)
         print(f"| {label} | {n} | " + " | ".join(cells) + f" | {gain:+.1f} % |")
     per = {lbl: {c["clip"]: c["angle_err_deg"] for c in r["clips"]} for lbl, r in results}
-    main_rows = [lbl for lbl in ("limbheads + mirrored clips (default)",
-                                 "limbheads, no mirroring", "limbnet (global ensemble only)",
+    main_rows = [lbl for lbl in (ROWS[0][0], ROWS[3][0], ROWS[4][0], ROWS[5][0],
                                  "xie2008", "knn", "ridge", "mean pose")
                  if lbl in per]
     print("\nPer clip, angle_err_deg (offline):\n")

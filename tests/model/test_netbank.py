@@ -72,8 +72,9 @@ def test_joint_loss_fits_the_conditional_median_not_the_mean():
 
 def test_sensor_augment_drops_whole_controllers_with_their_bits():
     s = 4  # two controllers
-    col_sensor = np.tile(np.arange(3 * s) // 3, 2)  # two lags
-    aug = _sensor_augment(col_sensor, s, {"p_drop_controller": 0.5, "p_drop_nunchuk": 0.0,
+    col_feature = np.tile(np.arange(3 * s), 2)  # two lags
+    col_sensor = col_feature // 3
+    aug = _sensor_augment(col_feature, s, {"p_drop_controller": 0.5, "p_drop_nunchuk": 0.0,
                                           "noise_sd": 0.0})
     xb = np.ones((400, len(col_sensor) + s))
     out = aug(xb, np.random.default_rng(4))
@@ -94,3 +95,30 @@ def test_one_frame_decode_equals_the_batch_decode():
         np.testing.assert_allclose(F.decode_poses(V[i:i + 1], ref), batch[i:i + 1],
                                    atol=1e-15)
     np.testing.assert_array_equal(batch[3, 2], ref[2])
+
+
+def test_session_augmentation_rotates_each_strap_once_per_window():
+    s, lags = 4, 6
+    rng = np.random.default_rng(6)
+    mu, sd = rng.normal(0, 0.3, 3 * s), rng.uniform(0.2, 0.5, 3 * s)
+    raw = rng.normal(0, 1, (lags, 3 * s))
+    z = ((raw - mu) / sd).reshape(-1)
+    xb = np.tile(np.concatenate([z, np.ones(s)]), (64, 1))
+    aug = _sensor_augment(np.tile(np.arange(3 * s), lags), s,
+                          {"p_drop_controller": 0.0, "p_drop_nunchuk": 0.0, "noise_sd": 0.0,
+                           "aug_mount_deg": 10.0}, (mu, sd))
+    out = aug(xb, np.random.default_rng(7))
+    back = (out[:, :-s].reshape(64, lags, 3 * s) * sd + mu).reshape(64, lags, s, 3)
+    orig = raw.reshape(lags, s, 3)
+    # rotation only: lengths kept; one rotation per sample and sensor, whatever the lag
+    np.testing.assert_allclose(np.linalg.norm(back, axis=-1),
+                               np.broadcast_to(np.linalg.norm(orig, axis=-1), (64, lags, s)),
+                               atol=1e-9)
+    for i in range(3):
+        # 6 lags, 3 unknown columns: one linear map fits every lag only if it is one rotation
+        R, *_ = np.linalg.lstsq(orig[:, i], back[i, :, i], rcond=None)
+        np.testing.assert_allclose(orig[:, i] @ R, back[i, :, i], atol=1e-9)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    cos = np.einsum("nlsk,lsk->nls", back, orig) / np.linalg.norm(orig, axis=-1) ** 2
+    ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert 2.0 < ang.mean() < 12.0  # ~10° rms rotation, seen as the angle of each vector

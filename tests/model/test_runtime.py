@@ -79,6 +79,18 @@ def test_stream_equals_causal_predict(model, db):
     np.testing.assert_allclose(again, want[:5], atol=tol)
 
 
+def test_predict_window_is_the_unsmoothed_predict(model, db):
+    from wiimocapd.model import features as F
+
+    X = db.sensors_g[db.clip_frames(2)].astype(np.float64)
+    W = model.windows(X)
+    assert W.shape == (len(X), len(model.lags), 3 * len(model.used_sensors))
+    want = model.predict(X, smooth="none")
+    for i in (0, 7, len(X) - 1):
+        got = F.decode_poses(model.predict_window(W[i])[None], model.reference)[0]
+        np.testing.assert_allclose(got, want[i], atol=1e-5)
+
+
 def test_missing_sensors_still_unit_quaternions(model, db):
     X = db.sensors_g[:60]
     for missing in ([0, 1], [0, 1, 2, 3], list(range(8))):
@@ -146,3 +158,15 @@ def test_corrupt_and_mismatched_files_refused(db, tmp_path):
         with pytest.raises(ModelError) as err:
             load_pose_model(path)
         assert str(path) in str(err.value)
+
+
+def test_limbheads_with_two_networks_per_limb_round_trips(db, tmp_path):
+    m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=2, hidden=[16],
+                    limb_hidden=[8], limb_nets=2)
+    assert len(m._method.limb_nets_) == 8
+    m.save(tmp_path / "m.npz")
+    X = db.sensors_g[db.clip_frames(2)]
+    np.testing.assert_array_equal(load_pose_model(tmp_path / "m.npz").predict(X), m.predict(X))
+    with pytest.raises(ModelError, match="limb_nets"):
+        train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
+                    limb_hidden=[8], limb_nets=0)

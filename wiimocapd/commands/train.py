@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also train on every clip mirrored left-right (synthesised sensors)")
     p.add_argument("--speeds", metavar="F,...",
                    help="also train on every clip played F times faster, e.g. 0.8,1.25 "
-                        "(tempo augmentation; with --mirror, the mirrored clips too)")
+                        "(tempo augmentation)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
                    help=f"pose model (default: {DEFAULT_METHOD})")
@@ -91,13 +91,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         if args.sessions < 1:
             raise ConfigError(f"--sessions: expected >= 1, got {args.sessions}")
-        speeds = [1.0] + _speeds(args.speeds)
+        # the clips, their mirror images, then the clips at each extra tempo (not mirrored:
+        # on a 3-fold cross-validation mirrored tempo variants added nothing, 14.25° vs 14.22°)
+        variants = [(False, 1.0)] + ([(True, 1.0)] if args.mirror else [])
+        variants += [(False, v) for v in _speeds(args.speeds)]
         db = Database.concat([build_from_bvh(args.bvh, profile=args.profile, seed=args.seed + k,
                                              progress=progress_printer("database"), mirror=m,
                                              speed=v)
-                              for v in speeds
-                              for m in ((False, True) if args.mirror else (False,))
-                              for k in range(args.sessions)])
+                              for m, v in variants for k in range(args.sessions)])
     sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None
     t0 = time.monotonic()
     try:

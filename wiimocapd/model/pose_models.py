@@ -66,6 +66,9 @@ class PoseMethod:
     default_cutoff_hz: ClassVar[float] = 6.0
     #: blend weights of the last predict call, for ``StreamStep.blend`` (None: no blending)
     last_blend: list[tuple[int, float]] | None = None
+    #: (mean, sd) of the raw sensor features behind the standardised windows given to ``fit``;
+    #: set by ``train_model`` for methods that augment in physical units
+    input_scaler: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def __init__(self, **params: Any) -> None:
         unknown = set(params) - set(self.defaults())
@@ -86,6 +89,12 @@ class PoseMethod:
                 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """Return pose vectors (n, T) and a cluster id per row (-1 when not applicable)."""
         raise NotImplementedError
+
+    def predict_one(self, W: NDArray[np.float64], avail: NDArray[np.bool_]
+                    ) -> tuple[NDArray[np.float64], int]:
+        """One frame, the live path: window (n_lags, 3 * n_sensors) -> (pose vector, cluster)."""
+        V, cl = self.predict(W[None], avail[None])
+        return V[0], int(cl[0])
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         raise NotImplementedError
@@ -513,8 +522,10 @@ class _NetBank:
     Units are packed first-fit into ``B`` blocks of the widest unit's layer widths (two 128-wide
     limb nets share one 256-wide block, block-diagonally), so a frame is: one GEMV for every
     first layer, one batched matmul per hidden layer, one GEMV for every output layer into the
-    summed output. That is ~10 numpy calls whatever the ensemble, which is what the single-frame
-    time is made of; the zero padding costs a few per cent more multiply-adds.
+    summed output: ~10 numpy calls whatever the ensemble (the previous per-part evaluation
+    took ~30, and on one frame numpy's per-call overhead is most of the time). The zero blocks
+    cost multiply-adds: for the default (3 × 256 global, 4 × 128 limb) the hidden layer does
+    5 × 256² instead of 3 × 256² + 4 × 128², +25 % there, against ~20 fewer calls.
     """
 
     def __init__(self, n_in: int, const: NDArray[np.float64],
@@ -575,22 +586,56 @@ class _NetBank:
         return out
 
 
-def _sensor_augment(col_sensor: NDArray[np.intp], s: int, p: dict[str, Any]
+def _rotations(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (Rodrigues)."""
+    th = np.linalg.norm(rotvec, axis=-1)[..., None, None]
+    k = rotvec / np.maximum(th[..., 0], 1e-12)
+    K = np.zeros((*rotvec.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = k[..., 2], -k[..., 1], k[..., 0]
+    return np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)
+
+
+def _sensor_augment(col_feature: NDArray[np.intp], s: int, p: dict[str, Any],
+                    scaler: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
                     ) -> Callable[[NDArray[np.float64], np.random.Generator], NDArray[np.float64]]:
-    """Per-batch training augmentation of a network input row: data columns (``col_sensor``
-    gives each one's sensor) get Gaussian noise of ``noise_sd``, then each controller (Wii Remote
-    + Nunchuk, sensors ``2c`` and ``2c+1``) is dropped with ``p_drop_controller`` and each
+    """Per-batch training augmentation of a network input row.
+
+    Data columns (``col_feature``: each one's sensor feature, 3 × sensor + axis, in x, y, z
+    triples) are standardised sensor values. With ``scaler`` (the standardisation's mean and
+    sd per feature) and ``aug_mount_deg`` / ``aug_bias_g`` / ``aug_gain_sd``, every sample
+    first gets a new *session* per sensor, the same over the whole window: its strap rotated by a
+    random rotation (rms angle ``aug_mount_deg``), a bias and per-axis gain error, the error
+    model of ``sensors.profiles`` (so a model does not learn one session's straps). Then
+    Gaussian noise of ``noise_sd`` (standardised units) per value, and each controller (Wii
+    Remote + Nunchuk, sensors ``2c`` and ``2c+1``) is dropped with ``p_drop_controller`` and each
     Nunchuk alone with ``p_drop_nunchuk``: its columns set to 0 (the training mean) and its
     availability bit, one per sensor after the data columns, to 0."""
-    nd = len(col_sensor)
+    nd = len(col_feature)
+    col_sensor = col_feature // 3
     ctrl = np.arange(s) // 2
     nunchuk = (np.arange(s) % 2) == 1
     n_ctrl = int(ctrl.max()) + 1
     pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
+    mount = np.deg2rad(float(p.get("aug_mount_deg", 0.0))) / np.sqrt(3.0)
+    bias, gain = float(p.get("aug_bias_g", 0.0)), float(p.get("aug_gain_sd", 0.0))
+    session = scaler is not None and (mount > 0 or bias > 0 or gain > 0)
+    if session:
+        mu, sg = (np.asarray(v, dtype=np.float64)[col_feature] for v in scaler)  # type: ignore[union-attr]
+        triple_sensor = col_sensor[0::3]
+        if nd % 3 or not (col_feature[0::3] % 3 == 0).all():
+            raise ValueError("session augmentation needs the data columns in x, y, z triples")
 
     def augment(xb: NDArray[np.float64], r: np.random.Generator) -> NDArray[np.float64]:
         xb = xb.copy()
         m = len(xb)
+        if session:
+            raw = (xb[:, :nd] * sg + mu).reshape(m, -1, 3)
+            R = _rotations(r.normal(0.0, mount, (m, s, 3)))[:, triple_sensor]
+            raw = np.einsum("mtij,mtj->mti", R, raw)
+            raw *= (1.0 + r.normal(0.0, gain, (m, s, 3)))[:, triple_sensor]
+            raw += r.normal(0.0, bias, (m, s, 3))[:, triple_sensor]
+            xb[:, :nd] = (raw.reshape(m, nd) - mu) / sg
         xb[:, :nd] += r.normal(0.0, sd, (m, nd))
         keep = ~((r.random((m, n_ctrl)) < pc)[:, ctrl] | ((r.random((m, s)) < pn) & nunchuk))
         xb[:, :nd] *= keep[:, col_sensor]
@@ -628,7 +673,8 @@ class LimbNet(PoseMethod):
         return {"lags": [0, 3, 6, 10, 15, 20, 30], "hidden": [256, 256], "n_nets": 3,
                 "epochs": 30, "lr": 2e-3, "batch": 256, "weight_decay": 1e-5,
                 "noise_sd": 0.1, "p_drop_controller": 0.1, "p_drop_nunchuk": 0.03,
-                "target_scale": "global", "loss": "mse"}
+                "target_scale": "global", "loss": "joint",
+                "aug_mount_deg": 0.0, "aug_bias_g": 0.0, "aug_gain_sd": 0.0}
 
     def __init__(self, **params: Any) -> None:
         super().__init__(**params)
@@ -650,7 +696,7 @@ class LimbNet(PoseMethod):
         Ys = (Y - self.y_mean_) / self.y_std_
         X = self._inputs(W, np.ones((n, s), bool))
         # sensors are in layout order, slot pairs (Wii Remote, Nunchuk): controller = sensor // 2
-        augment = _sensor_augment(np.tile(np.arange(d) // 3, L), s, p)
+        augment = _sensor_augment(np.tile(np.arange(d), L), s, p, self.input_scaler)
 
         self.nets_: list[_MLP] = []
         k = int(p["n_nets"])
@@ -698,6 +744,13 @@ class LimbNet(PoseMethod):
 
     def predict(self, W, avail):  # type: ignore[no-untyped-def]
         return self._bank(self._input_row(W, avail)), np.full(len(W), -1)
+
+    def predict_one(self, W, avail):  # type: ignore[no-untyped-def]
+        nw = W.size
+        row = np.empty((1, nw + len(avail)), dtype=np.float32)  # per call: streams may share us
+        row[0, :nw] = W.reshape(-1)
+        row[0, nw:] = avail
+        return self._bank(row)[0], -1
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
@@ -755,7 +808,7 @@ class LimbHeads(LimbNet):
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
         return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
-                "limb_augment": "fixed",
+                "limb_augment": "fixed", "limb_nets": 1,
                 "sensor_names": [], "joint_names": []}
 
     def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
@@ -772,6 +825,13 @@ class LimbHeads(LimbNet):
             cols = [4 * joints.index(j) + k for j in limb_joints for k in range(4)]
             plan.append((np.array(idx, dtype=np.intp), np.array(cols, dtype=np.intp)))
         return plan
+
+    def _limb_slots(self) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
+        """The plan entry of each limb network (``limb_nets`` per limb, limb-major)."""
+        k = int(self.params["limb_nets"])
+        if k < 1:
+            raise ModelError(f"limbheads: limb_nets must be >= 1, got {k}")
+        return [entry for entry in self.plan_ for _ in range(k)]
 
     def _limb_inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_],
                      own: NDArray[np.intp]) -> NDArray[np.float64]:
@@ -793,12 +853,12 @@ class LimbHeads(LimbNet):
         pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
         self.limb_nets_: list[_MLP] = []
         self.limb_scale_: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
-        for own, cols in self.plan_:
+        for own, cols in self._limb_slots():
             oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
             if p["limb_augment"] == "batch":
                 Xl = self._limb_inputs(W, np.ones((n, s), bool), own)
-                aug = _sensor_augment(np.concatenate([np.tile(oc // 3, L), np.arange(d) // 3]),
-                                      s, p)
+                aug = _sensor_augment(np.concatenate([np.tile(oc, L), np.arange(d)]), s, p,
+                                      self.input_scaler)
             else:  # "fixed": one draw of noise and dropout for the whole run (version 1)
                 Wn = W + 0.0
                 m = len(Wn)
@@ -837,7 +897,9 @@ class LimbHeads(LimbNet):
         for _own, cols in self.plan_:
             factor[cols] = 1.0 - a
         const, units = self._units(factor)
-        for (own, cols), net, (ym, ys) in zip(self.plan_, self.limb_nets_, self.limb_scale_):
+        a /= int(self.params["limb_nets"])  # the limb's networks are averaged
+        for (own, cols), net, (ym, ys) in zip(self._limb_slots(), self.limb_nets_,
+                                              self.limb_scale_):
             oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
             src = [li * d + c for li in range(L) for c in oc]  # own window
             src += list(range(d))  # every sensor at lag 0
@@ -863,7 +925,7 @@ class LimbHeads(LimbNet):
         est.plan_ = est._limb_plan(n_sensors)
         nl = len(est.params["limb_hidden"]) + 1
         est.limb_nets_, est.limb_scale_ = [], []
-        for i, (own, cols) in enumerate(est.plan_):
+        for i, (own, cols) in enumerate(est._limb_slots()):
             Ws, bs = [], []
             for j in range(nl):
                 Wm, b = _need(arrays, cls.name, f"l{i}.W{j}", f"l{i}.b{j}")

@@ -188,6 +188,19 @@ class PoseModel:
 
     # -- streaming ------------------------------------------------------------------------------
 
+    def windows(self, X: Any) -> NDArray[np.float64]:
+        """The standardised input windows (n, n_lags, 3 * n_used) the method sees for a
+        sequence of frames X (n, 3 * n_sensors) in g, all sensors available."""
+        Xa, _ = self._check_inputs(X, None)
+        Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std)
+        return Z[F.window_index(len(Z), self.lags)]
+
+    def predict_window(self, W: Any) -> NDArray[np.float64]:
+        """The method alone on one window (n_lags, 3 * n_used), all sensors available: the
+        unsmoothed pose vector. What `tools/bench-model` times as the per-frame predict."""
+        return self._method.predict_one(np.asarray(W, dtype=np.float64),
+                                        np.ones(len(self.used_sensors), bool))[0]
+
     def stream(self) -> StreamingEstimator:
         """A causal frame-by-frame estimator (own state; one per live stream)."""
         return StreamingEstimator(self)
@@ -212,6 +225,9 @@ class StreamingEstimator:
         self._lag_max = max(model.lags)
         self._lags = np.asarray(model.lags)
         self._rep3 = np.repeat(np.arange(len(model.used_sensors)), 3)
+        L = self._lag_max + 1
+        # ring rows of the window for each write position (oldest lag last)
+        self._window_rows = (np.arange(L)[:, None] - self._lags[None, :]) % L
         self.reset()
 
     def reset(self) -> None:
@@ -256,10 +272,9 @@ class StreamingEstimator:
         else:
             self._pos = (self._pos + 1) % L
             self._ring[self._pos] = z
-        W = self._ring[(self._pos - self._lags) % L][None]
+        W = self._ring[self._window_rows[self._pos]]
         if au.any():
-            V, cl = m._method.predict(W, au[None])
-            v, c = V[0], int(cl[0])
+            v, c = m._method.predict_one(W, au)
         else:
             v, c = m.prior.copy(), -1
         if self._filter is not None:
@@ -338,6 +353,7 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     clip = np.asarray(db.clip, dtype=np.int64)
     W = Z[F.window_index(len(Z), est.lags, F.sequence_starts(clip))]
     rng = np.random.default_rng(seed)
+    est.input_scaler = (mu, sd)
     est.fit(W, Y, clip, rng, progress)
     hdr = _hdr_base(db, method, used, est.lags, cutoff, order, seed)
     hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
