@@ -652,7 +652,7 @@ class LimbNet(PoseMethod):
     (0 … 30, i.e. the last 0.5 s at 60 Hz, causal) plus the per-sensor availability bits.
     Output: the 72-D hemisphere-aligned pose vector (standardised per column during training).
     ``n_nets`` networks with different seeds are averaged (an ensemble reduces the variance of
-    single networks; each costs ~15 µs per frame).
+    single networks; all of them run as one `_NetBank`).
 
     **Missing sensors**: training uses sensor dropout — each sample loses each controller
     (Wii Remote + Nunchuk) with probability ``p_drop_controller`` and each Nunchuk alone with
@@ -763,7 +763,7 @@ class LimbNet(PoseMethod):
     @classmethod
     def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
         ym, ys = _need(arrays, cls.name, "y_mean", "y_std")
-        est = cls(**params)
+        est = cls(**{"loss": "mse", **params})  # files from before the joint loss: MSE
         est.y_mean_, est.y_std_ = ym.astype(np.float64), ys.astype(np.float64)
         nl = len(est.params["hidden"]) + 1
         est.nets_ = []
@@ -793,7 +793,8 @@ class LimbHeads(LimbNet):
     joints (shoulder/upper arm/forearm/hand, or thigh/shin/foot). A limb's motion is thereby
     learnt apart from what the other limbs did in the same takes, so new combinations (waving
     while walking) are predicted from the limb's own evidence; the global ensemble keeps the
-    torso and the coupling. Output for a limb's joints: ``(1 - alpha) * global + alpha * limb``.
+    torso and the coupling. Output for a limb's joints: ``(1 - alpha) * global + alpha * limb``,
+    ``limb`` the mean of the limb's ``limb_nets`` networks (different seeds and noise draws).
     """
 
     name = "limbheads"
@@ -808,7 +809,7 @@ class LimbHeads(LimbNet):
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
         return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
-                "limb_augment": "fixed", "limb_nets": 1,
+                "limb_augment": "fixed", "limb_nets": 2,
                 "sensor_names": [], "joint_names": []}
 
     def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
@@ -921,6 +922,8 @@ class LimbHeads(LimbNet):
 
     @classmethod
     def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
+        # files written before these parameters existed: one network per limb, MSE
+        params = {"limb_nets": 1, "loss": "mse", **params}
         est = super().from_arrays(arrays, params, n_sensors)
         est.plan_ = est._limb_plan(n_sensors)
         nl = len(est.params["limb_hidden"]) + 1
