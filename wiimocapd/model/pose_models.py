@@ -843,18 +843,29 @@ class LimbHeads(LimbNet):
                                avail.astype(W.dtype)], axis=1)
 
     def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
-        super().fit(W, Y, clip, rng, progress)
         p = self.params
         n, L, d = W.shape
         s = d // 3
         self.plan_ = self._limb_plan(s)
+        E, k_glob, k_limb = int(p["epochs"]), int(p["n_nets"]), len(self._limb_slots())
+        total = (k_glob + k_limb) * E
+
+        def glob_progress(i: int, _n: int, msg: str) -> None:
+            if progress:
+                progress(i, total, msg)
+
+        super().fit(W, Y, clip, rng, glob_progress)
         ctrl = np.arange(s) // 2
         nunchuk = (np.arange(s) % 2) == 1
         n_ctrl = int(ctrl.max()) + 1
         pc, pn, sd = float(p["p_drop_controller"]), float(p["p_drop_nunchuk"]), float(p["noise_sd"])
         self.limb_nets_: list[_MLP] = []
         self.limb_scale_: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
-        for own, cols in self._limb_slots():
+        for j, (own, cols) in enumerate(self._limb_slots()):
+            def limb_progress(e: int, _E: int, j: int = j) -> None:
+                if progress:
+                    progress((k_glob + j) * E + e - 1, total,
+                             f"limb net {j + 1}/{k_limb} epoch {e}/{E}")
             oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
             if p["limb_augment"] == "batch":
                 Xl = self._limb_inputs(W, np.ones((n, s), bool), own)
@@ -874,7 +885,7 @@ class LimbHeads(LimbNet):
             ym, ys = Yl.mean(axis=0), max(float(np.sqrt(np.mean(Yl.var(axis=0)))), 1e-3)
             net = _MLP.train(Xl, (Yl - ym) / ys, tuple(p["limb_hidden"]), int(p["epochs"]),
                              float(p["lr"]), int(p["batch"]), float(p["weight_decay"]), rng,
-                             aug, loss=str(p["loss"]))
+                             aug, limb_progress, loss=str(p["loss"]))
             net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
             net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
             self.limb_nets_.append(net)
