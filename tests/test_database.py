@@ -1,6 +1,5 @@
 """The synchronised database: synthesised and recorded routes, file format."""
 
-import io
 from pathlib import Path
 
 import numpy as np

@@ -4,7 +4,6 @@ per-frame cost vs database size. Not a test: numbers depend on the machine and i
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path

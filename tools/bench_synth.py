@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{i + 1:2d}/{len(clips)} {path.name:50s} {take.n_frames:5d} frames "
               f"{len(frames):5d} ticks fresh {fresh:.3f}", file=sys.stderr)
     print()
-    print(f"| clips | mocap frames (60 Hz) | reports | load s | synth s | replay s |")
-    print(f"|---|---|---|---|---|---|")
+    print("| clips | mocap frames (60 Hz) | reports | load s | synth s | replay s |")
+    print("|---|---|---|---|---|---|")
     print(f"| {len(clips)} | {n_frames} | {n_reports} | {t_load:.1f} | {t_synth:.1f} | "
           f"{t_replay:.1f} |")
     print()

@@ -21,10 +21,8 @@ by frame), ``"none"``. ``stream().step()`` over the frames of a recording equals
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
