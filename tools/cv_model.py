@@ -32,13 +32,20 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--method", default="limbheads")
     ap.add_argument("--param", action="append", default=[], metavar="KEY=JSON",
-                    help="method parameter override, e.g. --param loss=\"mse\"")
+                    help="method parameter override (JSON value or bare string), "
+                         "e.g. --param loss=mse")
     ap.add_argument("--mirror", action="store_true", help="train on mirrored clips too")
     ap.add_argument("--speeds", default="", metavar="F,...", help="and tempo variants")
     ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"))
     ap.add_argument("--work", default="/tmp/wiimocapd-cv", help="database cache")
     a = ap.parse_args()
-    params = {k: json.loads(v) for k, _, v in (p.partition("=") for p in a.param)}
+    params: dict[str, object] = {}
+    for item in a.param:
+        k, _, v = item.partition("=")
+        try:
+            params[k] = json.loads(v)
+        except json.JSONDecodeError:  # a bare string, as `wiimocapd train --param` takes it
+            params[k] = v
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     train = split_paths(a.mocap)["train"]
