@@ -744,13 +744,6 @@ class LimbNet(PoseMethod):
     def predict(self, W, avail):  # type: ignore[no-untyped-def]
         return self._bank(self._input_row(W, avail)), np.full(len(W), -1)
 
-    def predict_one(self, W, avail):  # type: ignore[no-untyped-def]
-        nw = W.size
-        row = np.empty((1, nw + len(avail)), dtype=np.float32)  # per call: streams may share us
-        row[0, :nw] = W.reshape(-1)
-        row[0, nw:] = avail
-        return self._bank(row)[0], -1
-
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
         for i, net in enumerate(self.nets_):
