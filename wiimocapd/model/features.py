@@ -90,7 +90,7 @@ _ONES4 = np.ones(4)
 def _decode_pose(vector: NDArray[np.float64], reference: NDArray[np.float64]
                  ) -> NDArray[np.float64]:
     """:func:`decode_poses` for one frame, the live path: the same operations in ~10 numpy
-    calls (row sums as products with a ones vector, the root in Python floats)."""
+    calls (row sums as products with a ones vector)."""
     q = vector.reshape(-1, 4)
     n = np.sqrt(np.square(q) @ _ONES4)
     if n.min() > 1e-9:
@@ -98,10 +98,7 @@ def _decode_pose(vector: NDArray[np.float64], reference: NDArray[np.float64]
     else:
         ok = (n > 1e-9)[:, None]
         q = np.where(ok, q / np.where(ok, n[:, None], 1.0), reference)
-    w, x, y, z = q[0].tolist()
-    h = math.sqrt(w * w + y * y)
-    aw, ay = (w / h, -y / h) if h > 1e-12 else (1.0, 0.0)
-    q[0] = (aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x)
+    q[0] = _strip_heading_y(q[:1])[0]
     d = (q * reference) @ _ONES4
     if d.min() < 0:
         q[d < 0] *= -1.0
@@ -113,7 +110,7 @@ def _strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
     h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0. One frame is done in
     Python floats (same IEEE operations as the vectorised path, so identical results)."""
     if len(q) == 1:
-        w, x, y, z = (float(v) for v in q[0])
+        w, x, y, z = q[0].tolist()
         n = math.sqrt(w * w + y * y)
         aw, ay = (w / n, -y / n) if n > 1e-12 else (1.0, 0.0)
         return np.array([[aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x]])

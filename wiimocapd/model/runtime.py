@@ -133,20 +133,24 @@ class PoseModel:
         av = av & np.isfinite(Xa).reshape(len(Xa), self.n_sensors, 3).all(axis=2)
         return Xa, av
 
+    def _windows(self, Xa: NDArray[np.float64], au: NDArray[np.bool_]) -> NDArray[np.float64]:
+        """Standardised windows (n, n_lags, 3 * n_used); unavailable sensors at 0."""
+        Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
+                          np.repeat(au, 3, axis=1))
+        return Z[F.window_index(len(Z), self.lags)]
+
     def _raw(self, Xa: NDArray[np.float64], av: NDArray[np.bool_]
              ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
         """Unsmoothed pose vectors for a sequence; also cluster ids and used-sensor masks."""
         au = av[:, self._used_idx]
-        Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
-                          np.repeat(au, 3, axis=1))
-        W = Z[F.window_index(len(Z), self.lags)]
+        W = self._windows(Xa, au)
         some = au.any(axis=1)
         if some.all():
             V, cl = self._method.predict(W, au)
             return V, cl, au
         # frames without any used sensor (before the controllers report): the prior pose
-        V = np.tile(self.prior, (len(Z), 1))
-        cl = np.full(len(Z), -1, dtype=np.int64)
+        V = np.tile(self.prior, (len(W), 1))
+        cl = np.full(len(W), -1, dtype=np.int64)
         if some.any():
             V[some], cl[some] = self._method.predict(W[some], au[some])
         return V, cl, au
@@ -189,9 +193,8 @@ class PoseModel:
     def windows(self, X: Any) -> NDArray[np.float64]:
         """The standardised input windows (n, n_lags, 3 * n_used) the method sees for a
         sequence of frames X (n, 3 * n_sensors) in g, all sensors available."""
-        Xa, _ = self._check_inputs(X, None)
-        Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std)
-        return Z[F.window_index(len(Z), self.lags)]
+        Xa, av = self._check_inputs(X, None)
+        return self._windows(Xa, av[:, self._used_idx])
 
     def predict_window(self, W: Any) -> NDArray[np.float64]:
         """The method alone on one window (n_lags, 3 * n_used), all sensors available: the
