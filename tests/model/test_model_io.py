@@ -245,6 +245,17 @@ def test_fuzz_byte_corruption_never_escapes(tmp_path, good_bytes, data):
         pass
 
 
+def test_member_flagged_encrypted_is_a_model_error(tmp_path, good_bytes):
+    # a single flipped flag bit in the central directory: zipfile raises RuntimeError
+    blob = bytearray(good_bytes)
+    at = blob.rfind(b"PK\x01\x02")
+    blob[at + 8] |= 0x01
+    p = tmp_path / "encrypted.npz"
+    p.write_bytes(bytes(blob))
+    with pytest.raises(ModelError):
+        load_estimator(p, GaussianRBF)
+
+
 def test_zip_with_garbage_member_name(tmp_path):
     p = tmp_path / "z.npz"
     buf = io.BytesIO()

@@ -47,6 +47,7 @@ _LOAD_ERRORS: tuple[type[BaseException], ...] = (
     TypeError,
     zipfile.BadZipFile,
     zipfile.LargeZipFile,
+    RuntimeError,  # zipfile: a member flagged encrypted / with unsupported features
     zlib.error,
     pickle.UnpicklingError,
     struct.error,
