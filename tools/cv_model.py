@@ -23,7 +23,8 @@ sys.path.insert(0, str(ROOT))
 from wiimocapd.database import Database, build_from_bvh  # noqa: E402
 from wiimocapd.model import features as F  # noqa: E402
 from wiimocapd.model.metrics import angle_errors_deg  # noqa: E402
-from wiimocapd.model.runtime import train_model  # noqa: E402
+from wiimocapd.model.pose_models import LimbHeads  # noqa: E402
+from wiimocapd.model.runtime import PoseModel, load_pose_model, train_model  # noqa: E402
 from wiimocapd.model.splits import split_paths  # noqa: E402
 
 
@@ -36,8 +37,16 @@ def main() -> int:
                          "e.g. --param loss=mse")
     ap.add_argument("--mirror", action="store_true", help="train on mirrored clips too")
     ap.add_argument("--speeds", default="", metavar="F,...", help="and tempo variants")
+    ap.add_argument("--sessions", type=int, default=1, metavar="N",
+                    help="synthesise N sensor sessions of each plain clip (database seeds 0..N-1)")
     ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"))
     ap.add_argument("--work", default="/tmp/wiimocapd-cv", help="database cache")
+    ap.add_argument("--save", metavar="DIR", help="also write each fold's model to DIR/foldK.npz")
+    ap.add_argument("--load", metavar="DIR",
+                    help="score the fold models saved by an earlier --save instead of training")
+    ap.add_argument("--tune-alpha", action="store_true",
+                    help="limbheads: also choose each limb joint's blend weight (alpha_per_joint, "
+                         "left and right tied) on the folds, and print it with its CV score")
     a = ap.parse_args()
     params: dict[str, object] = {}
     for item in a.param:
@@ -53,20 +62,28 @@ def main() -> int:
     def database(tag: str, **kw: object) -> Database:
         path = work / f"{tag}.npz"
         if not path.exists():
-            build_from_bvh(train, profile="realistic", seed=0, **kw).save(path)  # type: ignore[arg-type]
+            build_from_bvh(train, profile="realistic", **{"seed": 0, **kw}).save(path)  # type: ignore[arg-type]
         return Database.load(path)
 
     db = database("plain")
-    extra = ([database("mirror", mirror=True)] if a.mirror else [])
+    extra = [database(f"plain_seed{k}", seed=k) for k in range(1, a.sessions)]
+    extra += ([database("mirror", mirror=True)] if a.mirror else [])
     extra += [database(f"speed{v}", speed=float(v)) for v in a.speeds.split(",") if v]
     order = np.random.default_rng(0).permutation(len(db.clips))
     folds = [sorted(order[i::3].tolist()) for i in range(3)]
-    errs = []
+    errs: list[float] = []
+    grids: list[np.ndarray] = []
     for k, held in enumerate(folds):
         t = time.monotonic()
         rest = [i for i in range(len(db.clips)) if i not in held]
-        model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
-                            a.method, seed=0, **params)
+        if a.load:
+            model = load_pose_model(Path(a.load) / f"fold{k}.npz")
+        else:
+            model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
+                                a.method, seed=0, **params)
+        if a.save:
+            Path(a.save).mkdir(parents=True, exist_ok=True)
+            model.save(Path(a.save) / f"fold{k}.npz")
         test = db.subset(held)
         e = [angle_errors_deg(model.predict(np.asarray(test.sensors_g[r], dtype=np.float64),
                                             smooth="offline"),
@@ -74,9 +91,64 @@ def main() -> int:
              for r in (test.clip_frames(c) for c in range(len(test.clips)))]
         errs.append(float(np.concatenate(e).mean()))
         print(f"fold {k + 1}/3: {errs[-1]:.3f} deg ({time.monotonic() - t:.0f} s)", flush=True)
-    print(f"{a.method} {params} mirror={a.mirror} speeds={a.speeds or '-'}: "
+        if a.tune_alpha:
+            grids.append(alpha_grid(model, test))
+    print(f"{a.method} {params} mirror={a.mirror} speeds={a.speeds or '-'} "
+          f"sessions={a.sessions}: "
           f"folds {' '.join(f'{e:.2f}' for e in errs)}, mean {np.mean(errs):.3f} deg")
+    if a.tune_alpha:
+        report_alpha(np.array(grids), list(db.skeleton.names),
+                     {n for _own, joints in LimbHeads.LIMBS for n in joints})
     return 0
+
+
+ALPHAS = np.round(np.linspace(0.0, 1.0, 11), 2)
+
+
+def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
+    """Mean error per joint (len(ALPHAS), n_joints) on the fold's clips for each limb blend
+    weight. The offline low-pass is linear, so blending smoothed global-only and limb-only
+    outputs equals smoothing the blend: two predictions per clip serve the whole grid."""
+    est = model._method
+    saved = dict(est.params)
+    outs = []
+    for alpha in (0.0, 1.0):
+        est.params.update(alpha=alpha, alpha_per_joint={})
+        est._fold()
+        outs.append([model._smooth(model._raw(*model._check_inputs(
+            np.asarray(test.sensors_g[test.clip_frames(c)], dtype=np.float64), None))[0],
+            "offline") for c in range(len(test.clips))])
+    est.params.clear()
+    est.params.update(saved)
+    est._fold()
+    gts = [F.tilt_only(test.quats[test.clip_frames(c)]) for c in range(len(test.clips))]
+    return np.array([np.concatenate([
+        angle_errors_deg(F.decode_poses((1 - w) * g + w * lm, model.reference), gt)
+        for g, lm, gt in zip(*outs, gts)]).mean(axis=0) for w in ALPHAS])
+
+
+def report_alpha(grids: np.ndarray, names: list[str], limb_joints: set[str]) -> None:
+    """The per-joint-type weight minimising the mean over folds, and the CV score it gives."""
+    mean = grids.mean(axis=0)  # folds weighted equally, as the CV score
+    chosen = np.full(len(names), -1)
+    for j, n in enumerate(names):
+        pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
+            if n.endswith(("_L", "_R")) else [j]
+        curve = mean[:, pair].mean(axis=1)
+        if n in limb_joints:  # the others do not depend on alpha
+            chosen[j] = int(np.argmin(curve))
+    per_joint = {n: float(ALPHAS[c]) for n, c in zip(names, chosen) if c >= 0}
+    idx = [c if c >= 0 else 0 for c in chosen]
+    folds = [float(np.mean([g[i, j] for j, i in enumerate(idx)])) for g in grids]
+    print("  joint       error at alpha = " + " ".join(f"{v:5.2f}" for v in ALPHAS))
+    for j, (n, c) in enumerate(zip(names, chosen)):
+        if c >= 0 and not n.endswith("_R"):
+            pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
+                if n.endswith("_L") else [j]
+            print(f"  {n.removesuffix('_L'):10s}" + " " * 19 +
+                  " ".join(f"{v:5.2f}" for v in mean[:, pair].mean(axis=1)) + f"  -> {ALPHAS[c]}")
+    print(f"alpha per joint: folds {' '.join(f'{e:.2f}' for e in folds)}, mean "
+          f"{np.mean(folds):.3f} deg\n  --param 'alpha_per_joint={json.dumps(per_joint)}'")
 
 
 if __name__ == "__main__":

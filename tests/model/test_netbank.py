@@ -24,33 +24,48 @@ def _forward(Ws, bs, X):
     return h @ Ws[-1] + bs[-1]
 
 
-def test_bank_equals_the_sum_of_its_networks_with_packing():
+def test_bank_equals_the_sum_of_its_networks_in_stacks():
     rng = np.random.default_rng(0)
     n_in, n_out = 20, 12
     units, want = [], np.zeros((50, n_out)) + 0.5
     X = rng.normal(0, 1, (50, n_in)).astype(np.float32)
-    # two wide nets on every column, three narrow ones on column subsets (packed two per block)
-    for sizes, cols in (([n_in, 16, 16, n_out], np.arange(n_out)),
-                        ([n_in, 16, 16, n_out], np.arange(n_out)),
-                        ([n_in, 8, 8, 3], np.array([0, 5, 7])),
-                        ([n_in, 8, 8, 4], np.array([1, 2, 3, 11])),
-                        ([n_in, 8, 8, 2], np.array([5, 6]))):
+    # two wide nets on the whole row; three narrow ones each on its own 6 input columns (one
+    # repeated, as a limb network reads its own lag-0 sensor twice) and output subsets
+    for sizes, cols, src in (([n_in, 16, 16, n_out], np.arange(n_out), None),
+                             ([n_in, 16, 16, n_out], np.arange(n_out), None),
+                             ([6, 8, 8, 3], np.array([0, 5, 7]), np.array([0, 1, 2, 3, 4, 0])),
+                             ([6, 8, 8, 4], np.array([1, 2, 3, 11]), np.arange(14, 20)),
+                             ([6, 8, 8, 2], np.array([5, 6]), np.array([19, 3, 7, 7, 1, 2]))):
         Ws, bs = _net(rng, sizes)
-        units.append((Ws, bs, cols))
-        want[:, cols] += _forward(Ws, bs, X.astype(np.float64))
+        units.append((Ws, bs, cols, src))
+        Xu = X if src is None else X[:, src]
+        want[:, cols] += _forward(Ws, bs, Xu.astype(np.float64))
     bank = _NetBank(n_in, np.full(n_out, 0.5), units)
-    assert bank.B == 4  # 2 wide + the narrow ones in 2 blocks of 16
+    assert len(bank.stacks) == 2  # the wide ones, the narrow ones
+    # only real weights: no zero blocks in the hidden layers
+    assert sum(w.size for st in bank.stacks for w in st[4]) == 2 * 16 * 16 + 3 * 8 * 8
     got = bank(X)
     np.testing.assert_allclose(got, want, atol=2e-5)
     one = np.concatenate([bank(X[i:i + 1]) for i in range(5)])
     np.testing.assert_allclose(one, got[:5], atol=1e-6)
+    # one hidden layer: the whole-row stack has no batched layer at all
+    Ws, bs = _net(rng, [n_in, 8, n_out])
+    Wl, bl = _net(rng, [4, 8, 2])
+    bank = _NetBank(n_in, np.zeros(n_out), [(Ws, bs, np.arange(n_out), None),
+                                           (Wl, bl, np.array([3, 4]), np.arange(4))])
+    want = _forward(Ws, bs, X.astype(np.float64))
+    want[:, 3:5] += _forward(Wl, bl, X[:, :4].astype(np.float64))
+    np.testing.assert_allclose(bank(X), want, atol=2e-5)
+    np.testing.assert_allclose(bank(X[:1]), want[:1], atol=2e-5)
 
 
 def test_bank_refuses_networks_of_different_depth():
     rng = np.random.default_rng(1)
     a, b = _net(rng, [4, 8, 8, 2]), _net(rng, [4, 8, 2])
     with pytest.raises(ModelError, match="same number of layers"):
-        _NetBank(4, np.zeros(2), [(*a, np.arange(2)), (*b, np.arange(2))])
+        _NetBank(4, np.zeros(2), [(*a, np.arange(2), None), (*b, np.arange(2), None)])
+    with pytest.raises(ModelError, match="input columns"):
+        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.arange(3))])
 
 
 def test_joint_loss_fits_the_conditional_median_not_the_mean():

@@ -170,3 +170,49 @@ def test_limbheads_with_two_networks_per_limb_round_trips(db, tmp_path):
     with pytest.raises(ModelError, match="limb_nets"):
         train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
                     limb_hidden=[8], limb_nets=0)
+
+
+def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
+    """A joint's entry in alpha_per_joint sets its limb-network weight alone: 1 gives the limb
+    networks, 0 the global ensemble; other limb joints keep ``alpha``; old files (no entry in
+    their parameters) keep one alpha for every limb joint."""
+    per_joint = {"LowerArm_L": 1.0, "Hand_R": 0.0}
+    m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=2, hidden=[16],
+                    limb_hidden=[8], alpha=0.5, alpha_per_joint=per_joint)
+    X = db.sensors_g[db.clip_frames(2)]
+    names = list(m._method.params["joint_names"])
+
+    def refold(**p):
+        m._method.params.update(p)
+        m._method._fold()
+        return m.predict(X, smooth="none")
+
+    mixed = refold()
+    limb = refold(alpha=1.0, alpha_per_joint={})
+    glob = refold(alpha=0.0, alpha_per_joint={})
+    half = refold(alpha=0.5, alpha_per_joint={})
+    lo, hand = names.index("LowerArm_L"), names.index("Hand_R")
+    np.testing.assert_allclose(mixed[:, lo], limb[:, lo], atol=1e-6)
+    np.testing.assert_allclose(mixed[:, hand], glob[:, hand], atol=1e-6)
+    others = [j for j in range(len(names)) if j not in (lo, hand)]
+    np.testing.assert_allclose(mixed[:, others], half[:, others], atol=1e-6)
+    assert np.abs(limb[:, lo] - glob[:, lo]).max() > 1e-3  # the two really differ
+    # an old file: its parameters have no alpha_per_joint, so every limb joint gets alpha
+    m._method.params.update(alpha=0.5, alpha_per_joint=per_joint)
+    m._method._fold()
+    m.save(tmp_path / "new.npz")
+    np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
+                                  m.predict(X))
+
+    def drop_key(h):
+        h["params"] = {k: v for k, v in h["params"].items() if k != "alpha_per_joint"}
+        return h
+
+    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
+    old = load_pose_model(tmp_path / "old.npz")
+    assert old._method.params["alpha_per_joint"] == {}
+    np.testing.assert_allclose(old.predict(X, smooth="none"), half, atol=1e-6)
+    for bad, msg in [({"Hips": 1.0}, "no limb joint"), ({"Hand_L": 1.5}, "within")]:
+        with pytest.raises(ModelError, match=msg):
+            train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
+                        limb_hidden=[8], alpha_per_joint=bad)

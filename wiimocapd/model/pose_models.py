@@ -516,70 +516,82 @@ class _MLP:
 class _NetBank:
     """Several ReLU MLPs of equal depth evaluated as one network, for the per-frame step.
 
-    A *unit* is one MLP whose first layer is already expressed over the full input row and whose
-    output layer is already de-standardised, weighted and aimed at output columns ``cols``.
-    Units are packed first-fit into ``B`` blocks of the widest unit's layer widths (two 128-wide
-    limb nets share one 256-wide block, block-diagonally), so a frame is: one GEMV for every
-    first layer, one batched matmul per hidden layer, one GEMV for every output layer into the
-    summed output: ~10 numpy calls whatever the ensemble (the previous per-part evaluation
-    took ~30, and on one frame numpy's per-call overhead is most of the time). The zero blocks
-    cost multiply-adds: for the default (3 × 256 global, 4 × 128 limb) the hidden layer does
-    5 × 256² instead of 3 × 256² + 4 × 128², +25 % there, against ~20 fewer calls.
+    A *unit* is one MLP whose output layer is already de-standardised, weighted and aimed at
+    output columns ``cols``, and whose first layer reads the input columns ``src`` (``None``:
+    the whole row). Units with the same layer widths and the same number of inputs form a
+    *stack*, evaluated as one batched matmul per layer: the default's 3 global networks are one
+    stack, its 8 limb networks (each on its own 74 columns, gathered with one ``take``) another.
+    A frame is then ~20 numpy calls whatever the ensemble (a per-network evaluation took ~30,
+    and on one frame numpy's per-call overhead is much of the time) and only real weights are
+    read: the step is bound by streaming the weights from cache, so every zero multiplied costs.
+    The last hidden layers of all stacks meet in one GEMV into the summed output.
     """
 
     def __init__(self, n_in: int, const: NDArray[np.float64],
                  units: list[tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
-                                   NDArray[np.intp]]]) -> None:
-        depth = {len(Ws) for Ws, _, _ in units}
-        if len(depth) != 1:
+                                   NDArray[np.intp], NDArray[np.intp] | None]]) -> None:
+        if len({len(Ws) for Ws, _, _, _ in units}) != 1:
             raise ModelError("networks of one model must have the same number of layers")
-        widths = [[W.shape[1] for W in Ws[:-1]] for Ws, _, _ in units]
-        H = [max(w[j] for w in widths) for j in range(len(widths[0]))]
-        bins: list[list[int]] = []  # used width per layer
-        place: list[tuple[int, list[int]]] = []  # (block, offset per layer) per unit
-        for w in widths:
-            for b, used in enumerate(bins):
-                if all(u + x <= h for u, x, h in zip(used, w, H)):
-                    place.append((b, list(used)))
-                    bins[b] = [u + x for u, x in zip(used, w)]
-                    break
+        f32 = np.float32
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for u, (Ws, _bs, _cols, src) in enumerate(units):
+            n_src = -1 if src is None else len(src)
+            if Ws[0].shape[0] != (n_in if src is None else n_src):
+                raise ModelError("a network's first layer does not fit its input columns")
+            groups.setdefault((n_src, *(W.shape[1] for W in Ws[:-1])), []).append(u)
+        self.stacks: list[tuple[NDArray[np.intp] | None, int, NDArray[np.float32],
+                                NDArray[np.float32], list[NDArray[np.float32]],
+                                list[NDArray[np.float32]]]] = []
+        rows: list[tuple[int, int]] = []  # (unit, offset of its last hidden layer in the concat)
+        offset = 0
+        for key, members in groups.items():
+            U, H = len(members), key[1:]
+            Ws_ = [units[u][0] for u in members]
+            bs_ = [units[u][1] for u in members]
+            if key[0] < 0:  # whole row: the first layers side by side, one GEMV
+                src = None
+                W0 = np.concatenate([W[0] for W in Ws_], axis=1).astype(f32)
+                b0 = np.concatenate([b[0] for b in bs_]).astype(f32)
             else:
-                place.append((len(bins), [0] * len(w)))
-                bins.append(list(w))
-        B, f32 = len(bins), np.float32
-        n_out = len(const)
-        W0 = np.zeros((n_in, B * H[0]))
-        b0 = np.zeros(B * H[0])
-        Wh = [np.zeros((B, H[j - 1], H[j])) for j in range(1, len(H))]
-        bh = [np.zeros((B, 1, H[j])) for j in range(1, len(H))]
-        Wo = np.zeros((B * H[-1], n_out))
+                src = np.concatenate([units[u][3] for u in members]).astype(np.intp)
+                W0 = np.stack([W[0] for W in Ws_]).astype(f32)
+                b0 = np.stack([b[0] for b in bs_])[:, None, :].astype(f32)
+            Wh = [np.stack([W[j] for W in Ws_]).astype(f32) for j in range(1, len(H))]
+            bh = [np.stack([b[j] for b in bs_])[:, None, :].astype(f32) for j in range(1, len(H))]
+            self.stacks.append((src, U, W0, b0, Wh, bh))
+            for i, u in enumerate(members):
+                rows.append((u, offset + i * H[-1]))
+            offset += U * H[-1]
+        Wo = np.zeros((offset, len(const)))
         bo = np.array(const, dtype=np.float64)
-        for (Ws, bs, cols), w, (b, off) in zip(units, widths, place):
-            c0 = b * H[0] + off[0]
-            W0[:, c0:c0 + w[0]] = Ws[0]
-            b0[c0:c0 + w[0]] = bs[0]
-            for j in range(1, len(H)):
-                Wh[j - 1][b, off[j - 1]:off[j - 1] + w[j - 1], off[j]:off[j] + w[j]] = Ws[j]
-                bh[j - 1][b, 0, off[j]:off[j] + w[j]] = bs[j]
-            r0 = b * H[-1] + off[-1]
-            Wo[np.ix_(np.arange(r0, r0 + w[-1]), cols)] += Ws[-1]
+        for u, r0 in rows:
+            Ws, bs, cols, _src = units[u]
+            Wo[np.ix_(np.arange(r0, r0 + Ws[-1].shape[0]), cols)] += Ws[-1]
             bo[cols] += bs[-1]
-        self.B, self.H = B, H
-        self.W0, self.b0 = W0.astype(f32), b0.astype(f32)
-        self.Wh = [w.astype(f32) for w in Wh]
-        self.bh = [b.astype(f32) for b in bh]
         self.Wo, self.bo = Wo.astype(f32), bo
 
     def __call__(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
         n = len(X)
-        h = X @ self.W0
-        h += self.b0
-        np.maximum(h, 0.0, out=h)
-        for j, (Wm, b) in enumerate(zip(self.Wh, self.bh)):
-            g = np.matmul(h.reshape(n, self.B, self.H[j]).transpose(1, 0, 2), Wm)
-            g += b
-            np.maximum(g, 0.0, out=g)
-            h = g.transpose(1, 0, 2).reshape(n, -1)
+        last = []
+        for src, U, W0, b0, Wh, bh in self.stacks:
+            if src is None:
+                h = X @ W0
+                h += b0
+                np.maximum(h, 0.0, out=h)
+                if not Wh:
+                    last.append(h)
+                    continue
+                h = h.reshape(n, U, -1).transpose(1, 0, 2)
+            else:
+                h = np.matmul(X.take(src, axis=1).reshape(n, U, -1).transpose(1, 0, 2), W0)
+                h += b0
+                np.maximum(h, 0.0, out=h)
+            for Wm, b in zip(Wh, bh):
+                h = np.matmul(h, Wm)
+                h += b
+                np.maximum(h, 0.0, out=h)
+            last.append(h.transpose(1, 0, 2).reshape(n, -1))
+        h = last[0] if len(last) == 1 else np.concatenate(last, axis=1)
         out = (h @ self.Wo).astype(np.float64)
         out += self.bo
         return out
@@ -722,7 +734,7 @@ class LimbNet(PoseMethod):
         k = len(self.nets_)
         sc = self.y_std_ * col_factor / k
         cols = np.arange(len(self.y_mean_), dtype=np.intp)
-        units = [([*n.Ws[:-1], n.Ws[-1] * sc], [*n.bs[:-1], n.bs[-1] * sc], cols)
+        units = [([*n.Ws[:-1], n.Ws[-1] * sc], [*n.bs[:-1], n.bs[-1] * sc], cols, None)
                  for n in self.nets_]
         return self.y_mean_ * col_factor, units
 
@@ -777,6 +789,16 @@ class LimbNet(PoseMethod):
         return est
 
 
+#: LimbHeads' limb-network weight per joint, from ``tools/cv-model --mirror --speeds 0.8,1.25
+#: --tune-alpha`` (left and right tied; joints not named here get ``alpha``)
+DEFAULT_ALPHA_PER_JOINT: dict[str, float] = {
+    "Shoulder_L": 0.1, "UpperArm_L": 0.7, "LowerArm_L": 1.0, "Hand_L": 0.3,
+    "Shoulder_R": 0.1, "UpperArm_R": 0.7, "LowerArm_R": 1.0, "Hand_R": 0.3,
+    "UpperLeg_L": 0.8, "LowerLeg_L": 1.0, "Foot_L": 0.9,
+    "UpperLeg_R": 0.8, "LowerLeg_R": 1.0, "Foot_R": 0.9,
+}
+
+
 class LimbHeads(LimbNet):
     """LimbNet plus one small network per limb, blended into that limb's joints.
 
@@ -787,6 +809,13 @@ class LimbHeads(LimbNet):
     while walking) are predicted from the limb's own evidence; the global ensemble keeps the
     torso and the coupling. Output for a limb's joints: ``(1 - alpha) * global + alpha * limb``,
     ``limb`` the mean of the limb's ``limb_nets`` networks (different seeds and noise draws).
+
+    ``alpha_per_joint`` overrides ``alpha`` joint by joint. The defaults were chosen by 3-fold
+    cross-validation over the training clips (``tools/cv-model --tune-alpha``): the segments
+    that carry a sensor's own evidence (forearm, shin) are best from the limb networks alone,
+    the thigh, foot and upper arm mostly from them, while the shoulder and the hand (no sensor
+    of their own, mostly posture prior) are best from the global ensemble. Blending is after
+    training, so it changes no network.
     """
 
     name = "limbheads"
@@ -801,7 +830,7 @@ class LimbHeads(LimbNet):
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
         return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
-                "limb_augment": "fixed", "limb_nets": 2,
+                "alpha_per_joint": dict(DEFAULT_ALPHA_PER_JOINT), "limb_augment": "fixed", "limb_nets": 2,
                 "sensor_names": [], "joint_names": []}
 
     def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
@@ -839,6 +868,7 @@ class LimbHeads(LimbNet):
         n, L, d = W.shape
         s = d // 3
         self.plan_ = self._limb_plan(s)
+        self._alpha_columns()  # refuse bad blend weights before training, not after
         E, k_glob, k_limb = int(p["epochs"]), int(p["n_nets"]), len(self._limb_slots())
         total = (k_glob + k_limb) * E
 
@@ -886,33 +916,48 @@ class LimbHeads(LimbNet):
         return self
 
     def _fold(self) -> None:
-        """One bank for the global ensemble and the limb networks: each limb network's first
-        layer is scattered to the input columns it reads (its own-sensor window, every sensor
-        at lag 0, the availability bits); on a limb's columns the global output is weighted by
+        """One bank for the global ensemble and the limb networks: each limb network reads the
+        input columns it was trained on (its own-sensor window, every sensor at lag 0, the
+        availability bits); on a limb's columns the global output is weighted by
         ``1 - alpha`` and the limb network's by ``alpha``."""
         if not getattr(self, "limb_nets_", None):
             return super()._fold()
-        a = float(self.params["alpha"])
+        alpha = self._alpha_columns()
         L = len(self.lags)
         n_in = self.nets_[0].Ws[0].shape[0]
         s = n_in // (3 * L + 1)
         d = 3 * s
-        factor = np.ones(len(self.y_mean_))
-        for _own, cols in self.plan_:
-            factor[cols] = 1.0 - a
+        factor = 1.0 - alpha
         const, units = self._units(factor)
-        a /= int(self.params["limb_nets"])  # the limb's networks are averaged
+        alpha = alpha / int(self.params["limb_nets"])  # the limb's networks are averaged
         for (own, cols), net, (ym, ys) in zip(self._limb_slots(), self.limb_nets_,
                                               self.limb_scale_):
+            a = alpha[cols]
             oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
             src = [li * d + c for li in range(L) for c in oc]  # own window
             src += list(range(d))  # every sensor at lag 0
             src += [L * d + j for j in range(s)]  # availability
-            full = np.zeros((n_in, net.Ws[0].shape[1]))
-            np.add.at(full, np.asarray(src), net.Ws[0])
-            units.append(([full, *net.Ws[1:-1], net.Ws[-1] * ys * a],
-                          [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols))
+            units.append(([*net.Ws[:-1], net.Ws[-1] * ys * a],
+                          [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols,
+                          np.asarray(src, dtype=np.intp)))
         self._bank = _NetBank(n_in, const, units)
+
+    def _alpha_columns(self) -> NDArray[np.float64]:
+        """The limb networks' weight per pose-vector column: ``alpha``, or the joint's entry in
+        ``alpha_per_joint``, on every limb joint; 0 elsewhere (the global ensemble alone)."""
+        joints = list(self.params["joint_names"])
+        per_joint = dict(self.params.get("alpha_per_joint") or {})
+        unknown = set(per_joint) - {j for _own, limb in self.LIMBS for j in limb}
+        if unknown:
+            raise ModelError(f"limbheads: alpha_per_joint names no limb joint: {sorted(unknown)}")
+        alpha = np.zeros(4 * len(joints))
+        for _own, cols in self.plan_:
+            for c in cols:
+                a = float(per_joint.get(joints[c // 4], self.params["alpha"]))
+                if not 0.0 <= a <= 1.0:
+                    raise ModelError(f"limbheads: alpha must be within [0, 1], got {a}")
+                alpha[c] = a
+        return alpha
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a = super().to_arrays()
@@ -925,8 +970,8 @@ class LimbHeads(LimbNet):
 
     @classmethod
     def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
-        # files written before these parameters existed: one network per limb, MSE
-        params = {"limb_nets": 1, "loss": "mse", **params}
+        # files written before these parameters existed: one network per limb, MSE, one alpha
+        params = {"limb_nets": 1, "loss": "mse", "alpha_per_joint": {}, **params}
         est = super().from_arrays(arrays, params, n_sensors)
         est.plan_ = est._limb_plan(n_sensors)
         nl = len(est.params["limb_hidden"]) + 1
