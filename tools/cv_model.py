@@ -41,6 +41,8 @@ def main() -> int:
                     help="synthesise N sensor sessions of each plain clip (database seeds 0..N-1)")
     ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"))
     ap.add_argument("--work", default="/tmp/wiimocapd-cv", help="database cache")
+    ap.add_argument("--seed", type=int, default=0, help="training seed (the spread over seeds is "
+                    "the noise floor of a comparison)")
     ap.add_argument("--save", metavar="DIR", help="also write each fold's model to DIR/foldK.npz")
     ap.add_argument("--load", metavar="DIR",
                     help="score the fold models saved by an earlier --save instead of training")
@@ -80,7 +82,7 @@ def main() -> int:
             model = load_pose_model(Path(a.load) / f"fold{k}.npz")
         else:
             model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
-                                a.method, seed=0, **params)
+                                a.method, seed=a.seed, **params)
         if a.save:
             Path(a.save).mkdir(parents=True, exist_ok=True)
             model.save(Path(a.save) / f"fold{k}.npz")
@@ -94,7 +96,7 @@ def main() -> int:
         if a.tune_alpha:
             grids.append(alpha_grid(model, test))
     print(f"{a.method} {params} mirror={a.mirror} speeds={a.speeds or '-'} "
-          f"sessions={a.sessions}: "
+          f"sessions={a.sessions} seed={a.seed}: "
           f"folds {' '.join(f'{e:.2f}' for e in errs)}, mean {np.mean(errs):.3f} deg")
     if a.tune_alpha:
         report_alpha(np.array(grids), list(db.skeleton.names),
