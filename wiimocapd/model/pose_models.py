@@ -16,8 +16,10 @@ Methods
 ``xie2008``  the paper: MDL Gaussian mixture on poses (Bouman's gmcluster, diagonal), per-cluster
              PCA 99 %, per-cluster Gaussian RBF with dynamic sigma from sensors to PCA coefficients,
              nearest cluster mean in sensor space.
-``limbnet``  the default: an ensemble of small MLPs on a 0.5 s causal sensor window with an
-             availability mask, trained with sensor dropout and input noise.
+``limbnet``  an ensemble of small MLPs on a 0.5 s causal sensor window with an availability
+             mask, trained with sensor dropout and input noise.
+``limbheads`` the default: ``limbnet`` plus small networks per limb on that limb's own two
+             sensors, blended into the limb's joints with a weight per joint.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from wiimocapd.model.rbf import GaussianRBF
 Progress = Callable[[int, int, str], None]
 
 __all__ = ["METHODS", "PoseMethod", "MeanPose", "RidgePose", "KNNPose", "Xie2008", "LimbNet",
-           "DEFAULT_METHOD"]
+           "LimbHeads", "DEFAULT_ALPHA_PER_JOINT", "DEFAULT_METHOD"]
 
 DEFAULT_METHOD = "limbheads"
 
