@@ -132,23 +132,21 @@ def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
 def report_alpha(grids: np.ndarray, names: list[str], limb_joints: set[str]) -> None:
     """The per-joint-type weight minimising the mean over folds, and the CV score it gives."""
     mean = grids.mean(axis=0)  # folds weighted equally, as the CV score
-    chosen = np.full(len(names), -1)
+    curves: dict[str, np.ndarray] = {}  # joint -> error curve of its type (left and right tied)
     for j, n in enumerate(names):
-        pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
-            if n.endswith(("_L", "_R")) else [j]
-        curve = mean[:, pair].mean(axis=1)
         if n in limb_joints:  # the others do not depend on alpha
-            chosen[j] = int(np.argmin(curve))
-    per_joint = {n: float(ALPHAS[c]) for n, c in zip(names, chosen) if c >= 0}
-    idx = [c if c >= 0 else 0 for c in chosen]
+            pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
+                if n.endswith(("_L", "_R")) else [j]
+            curves[n] = mean[:, pair].mean(axis=1)
+    chosen = {n: int(np.argmin(c)) for n, c in curves.items()}
+    per_joint = {n: float(ALPHAS[c]) for n, c in chosen.items()}
+    idx = [chosen.get(n, 0) for n in names]
     folds = [float(np.mean([g[i, j] for j, i in enumerate(idx)])) for g in grids]
     print("  joint       error at alpha = " + " ".join(f"{v:5.2f}" for v in ALPHAS))
-    for j, (n, c) in enumerate(zip(names, chosen)):
-        if c >= 0 and not n.endswith("_R"):
-            pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
-                if n.endswith("_L") else [j]
-            print(f"  {n.removesuffix('_L'):10s}" + " " * 19 +
-                  " ".join(f"{v:5.2f}" for v in mean[:, pair].mean(axis=1)) + f"  -> {ALPHAS[c]}")
+    for n, c in curves.items():
+        if not n.endswith("_R"):
+            print(f"  {n.removesuffix('_L'):10s}" + " " * 19 + " ".join(f"{v:5.2f}" for v in c)
+                  + f"  -> {ALPHAS[chosen[n]]}")
     print(f"alpha per joint: folds {' '.join(f'{e:.2f}' for e in folds)}, mean "
           f"{np.mean(folds):.3f} deg\n  --param 'alpha_per_joint={json.dumps(per_joint)}'")
 

@@ -580,9 +580,6 @@ class _NetBank:
                 h = X @ W0
                 h += b0
                 np.maximum(h, 0.0, out=h)
-                if not Wh:
-                    last.append(h)
-                    continue
                 h = h.reshape(n, U, -1).transpose(1, 0, 2)
             else:
                 h = np.matmul(X.take(src, axis=1).reshape(n, U, -1).transpose(1, 0, 2), W0)
@@ -857,17 +854,18 @@ class LimbHeads(LimbNet):
             raise ModelError(f"limbheads: limb_nets must be >= 1, got {k}")
         return [entry for entry in self.plan_ for _ in range(k)]
 
-    def _limb_inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_],
-                     own: NDArray[np.intp]) -> NDArray[np.float64]:
-        n = len(W)
-        own_cols = np.concatenate([3 * own + k for k in range(3)])
-        own_cols.sort()
-        return np.concatenate([W[:, :, own_cols].reshape(n, -1), W[:, 0, :],
-                               avail.astype(W.dtype)], axis=1)
+    def _limb_src(self, own: NDArray[np.intp], s: int) -> NDArray[np.intp]:
+        """The columns of the network input row (``_inputs``) a limb network reads, in its
+        input order: its own sensors over the whole window (lag-major), every sensor at lag 0,
+        the availability bits. Training gathers them and so does the inference bank."""
+        L, d = len(self.lags), 3 * s
+        oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
+        return np.concatenate([(np.arange(L)[:, None] * d + oc).reshape(-1), np.arange(d),
+                               L * d + np.arange(s)]).astype(np.intp)
 
     def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
         p = self.params
-        n, L, d = W.shape
+        n, _, d = W.shape
         s = d // 3
         self.plan_ = self._limb_plan(s)
         self._alpha_columns()  # refuse bad blend weights before training, not after
@@ -890,11 +888,11 @@ class LimbHeads(LimbNet):
                 if progress:
                     progress((k_glob + j) * E + e - 1, total,
                              f"limb net {j + 1}/{k_limb} epoch {e}/{E}")
-            oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
+            src = self._limb_src(own, s)
+            n_data = len(src) - s  # the columns before the availability bits
             if p["limb_augment"] == "batch":
-                Xl = self._limb_inputs(W, np.ones((n, s), bool), own)
-                aug = _sensor_augment(np.concatenate([np.tile(oc, L), np.arange(d)]), s, p,
-                                      self.input_scaler)
+                Xl = self._inputs(W, np.ones((n, s), bool))[:, src]
+                aug = _sensor_augment(src[:n_data] % d, s, p, self.input_scaler)
             else:  # "fixed": one draw of noise and dropout for the whole run (version 1)
                 Wn = W + 0.0
                 m = len(Wn)
@@ -903,7 +901,7 @@ class LimbHeads(LimbNet):
                         | ((rng.random((m, s)) < pn) & nunchuk))
                 keep = ~drop
                 Wn *= np.repeat(keep, 3, axis=1)[:, None, :]
-                Xl = self._limb_inputs(Wn, keep, own)
+                Xl = self._inputs(Wn, keep)[:, src]
                 aug = None
             Yl = Y[:, cols]
             ym, ys = Yl.mean(axis=0), max(float(np.sqrt(np.mean(Yl.var(axis=0)))), 1e-3)
@@ -925,23 +923,17 @@ class LimbHeads(LimbNet):
         if not getattr(self, "limb_nets_", None):
             return super()._fold()
         alpha = self._alpha_columns()
-        L = len(self.lags)
         n_in = self.nets_[0].Ws[0].shape[0]
-        s = n_in // (3 * L + 1)
-        d = 3 * s
+        s = n_in // (3 * len(self.lags) + 1)
         factor = 1.0 - alpha
         const, units = self._units(factor)
         alpha = alpha / int(self.params["limb_nets"])  # the limb's networks are averaged
         for (own, cols), net, (ym, ys) in zip(self._limb_slots(), self.limb_nets_,
                                               self.limb_scale_):
             a = alpha[cols]
-            oc = np.sort(np.concatenate([3 * own + k for k in range(3)]))
-            src = [li * d + c for li in range(L) for c in oc]  # own window
-            src += list(range(d))  # every sensor at lag 0
-            src += [L * d + j for j in range(s)]  # availability
             units.append(([*net.Ws[:-1], net.Ws[-1] * ys * a],
                           [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols,
-                          np.asarray(src, dtype=np.intp)))
+                          self._limb_src(own, s)))
         self._bank = _NetBank(n_in, const, units)
 
     def _alpha_columns(self) -> NDArray[np.float64]:
