@@ -21,6 +21,8 @@ from wiimocapd.model.runtime import (
 FAST = {
     "limbnet": {"n_nets": 2, "epochs": 3, "hidden": [16]},
     "limbheads": {"n_nets": 1, "epochs": 3, "hidden": [16], "limb_hidden": [8]},
+    "limbheads+point": {"n_nets": 1, "epochs": 3, "hidden": [16], "limb_hidden": [8],
+                        "lag_pool": "point"},
     "xie2008": {"max_clusters": 4, "subsample": 3, "max_centres": 30},
     "mean": {}, "ridge": {}, "knn": {},
 }
@@ -33,7 +35,8 @@ def db(make_synthetic_db):
 
 @pytest.fixture(scope="module", params=list(FAST))
 def model(request, db):
-    return train_model(db.subset([0, 1]), request.param, **FAST[request.param])
+    method = request.param.partition("+")[0]  # "limbheads+point": a variant of limbheads
+    return train_model(db.subset([0, 1]), method, **FAST[request.param])
 
 
 def test_api_attributes(model):
@@ -154,6 +157,10 @@ def test_corrupt_and_mismatched_files_refused(db, tmp_path):
     other_fmt = tmp_path / "fmt.npz"
     _rewrite(good, other_fmt, lambda h: {**h, "format": "wiimocapd.database"})
     cases += [bad_method, bad_sensors, bad_joints, no_arr, other_fmt]
+    for i, sm in enumerate([{"causal_cutoff_hz": 45.0}, {"cutoff_hz": -1.0},
+                            {"causal_cutoff_hz": "fast"}]):
+        cases.append(tmp_path / f"smoothing{i}.npz")
+        _rewrite(good, cases[-1], lambda h, sm=sm: {**h, "smoothing": {**h["smoothing"], **sm}})
     for path in cases:
         with pytest.raises(ModelError) as err:
             load_pose_model(path)
@@ -216,3 +223,53 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
         with pytest.raises(ModelError, match=msg):
             train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
                         limb_hidden=[8], alpha_per_joint=bad)
+
+
+def test_files_without_lag_pool_load_as_point_sampled(db, tmp_path):
+    """Model files from before pooled windows: their networks were trained on point samples."""
+    m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
+                    limb_hidden=[8], lag_pool="point")
+    m.save(tmp_path / "new.npz")
+
+    def drop_key(h):
+        h["params"] = {k: v for k, v in h["params"].items() if k != "lag_pool"}
+        return h
+
+    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
+    old = load_pose_model(tmp_path / "old.npz")
+    assert old._method.lag_pool == "point"
+    X = db.sensors_g[db.clip_frames(2)]
+    np.testing.assert_array_equal(old.predict(X), m.predict(X))
+    pooled = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
+                         limb_hidden=[8])
+    assert pooled._method.lag_pool == "mean"  # the default
+
+
+def test_live_filter_has_its_own_cutoff(db, tmp_path):
+    """causal_cutoff_hz sets the causal filter alone (stream and smooth="causal" alike); files
+    without it smooth live with the offline cutoff; a cutoff at or above Nyquist is refused."""
+    X = db.sensors_g[db.clip_frames(2)].astype(np.float64)
+    kw = dict(n_nets=1, epochs=1, hidden=[16], limb_hidden=[8])
+    m4 = train_model(db.subset([0, 1]), "limbheads", causal_cutoff_hz=4.0, **kw)
+    m8 = train_model(db.subset([0, 1]), "limbheads", causal_cutoff_hz=8.0, **kw)
+    assert m4.header["smoothing"]["cutoff_hz"] == m8.header["smoothing"]["cutoff_hz"] == 4.0
+    assert train_model(db.subset([0, 1]), "limbheads", **kw).causal_cutoff_hz == 5.0
+    assert train_model(db.subset([0, 1]), "ridge", cutoff_hz=3.0).causal_cutoff_hz == 3.0
+    np.testing.assert_array_equal(m4.predict(X), m8.predict(X))  # offline: the same filter
+    assert np.abs(m4.predict(X, smooth="causal") - m8.predict(X, smooth="causal")).max() > 1e-4
+    st = m8.stream()
+    got = np.stack([st.step(x.reshape(8, 3), np.ones(8, bool)).quat for x in X])
+    np.testing.assert_allclose(got, m8.predict(X, smooth="causal"), atol=1e-5)
+    m8.save(tmp_path / "new.npz")
+
+    def drop_key(h):
+        h["smoothing"] = {k: v for k, v in h["smoothing"].items() if k != "causal_cutoff_hz"}
+        return h
+
+    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
+    old = load_pose_model(tmp_path / "old.npz")
+    assert old.causal_cutoff_hz == 4.0
+    np.testing.assert_allclose(old.predict(X, smooth="causal"), m4.predict(X, smooth="causal"),
+                               atol=1e-12)
+    with pytest.raises(ModelError, match="Nyquist"):
+        train_model(db.subset([0, 1]), "ridge", causal_cutoff_hz=30.0)

@@ -4,7 +4,8 @@ Without --hid the sensors of every BVH clip are synthesised by the simulated con
 (--profile, --seed); with --hid each recording is paired with the BVH clip in the same position
 and aligned by the fist strikes; --database DB.npz skips both. --sensors trains on a subset of
 the eight sensors (comma-separated names). --param KEY=VALUE overrides a method parameter
-(JSON values, e.g. --param n_nets=2 --param hidden=[128,128]; cutoff_hz sets the smoothing).
+(JSON values, e.g. --param n_nets=2 --param hidden=[128,128]; cutoff_hz and causal_cutoff_hz
+set the offline and the live smoothing).
 """
 
 from __future__ import annotations

@@ -34,6 +34,8 @@ __all__ = [
     "fit_scaler",
     "standardise",
     "window_index",
+    "lag_weights",
+    "windows",
 ]
 
 #: World vertical of the joint-set skeletons (BVH Y up).
@@ -146,6 +148,44 @@ def window_index(n: int, lags: tuple[int, ...],
     t = np.arange(n)[:, None] - np.asarray(lags, dtype=np.int64)[None, :]
     s = np.zeros(n, dtype=np.int64) if starts is None else np.asarray(starts, dtype=np.int64)
     return np.maximum(t, s[:, None])
+
+
+def lag_weights(lags: tuple[int, ...], pool: str) -> NDArray[np.float64] | None:
+    """How each window entry combines the past frames: (len(lags), max(lags) + 1) weights over
+    lags 0 … max, or None for ``pool="point"`` (entry i is frame t - lags[i]).
+
+    ``pool="mean"``: entry i is the mean of the frames after the previous lag up to lags[i]
+    (lags 0, 3, 6 → frame t, mean of t-1 … t-3, mean of t-4 … t-6): the window then uses every
+    frame of its span, not one in a few, so noise averages out and fast motion does not alias.
+    """
+    if pool == "point":
+        return None
+    if pool != "mean":
+        raise ValueError(f"lag_pool: expected 'point' or 'mean', got {pool!r}")
+    lg = [int(v) for v in lags]
+    if not lg or lg[0] != 0 or any(b <= a for a, b in zip(lg, lg[1:])):
+        raise ValueError(f"lag_pool 'mean' needs increasing lags starting at 0, got {lg}")
+    A = np.zeros((len(lg), lg[-1] + 1))
+    A[0, 0] = 1.0
+    for i in range(1, len(lg)):
+        A[i, lg[i - 1] + 1:lg[i] + 1] = 1.0 / (lg[i] - lg[i - 1])
+    return A
+
+
+def windows(Z: NDArray[np.float64], lags: tuple[int, ...], starts: NDArray[np.int64] | None = None,
+            pool: str = "point", chunk: int = 4096) -> NDArray[np.float64]:
+    """Windows (n, len(lags), d) of the frames Z (n, d): per :func:`lag_weights`, frames before
+    a sequence's start (``starts``, see :func:`window_index`) being its first frame."""
+    A = lag_weights(lags, pool)
+    if A is None:
+        return Z[window_index(len(Z), lags, starts)]
+    all_lags = tuple(range(A.shape[1]))
+    st = np.zeros(len(Z), dtype=np.int64) if starts is None else np.asarray(starts, np.int64)
+    out = np.empty((len(Z), len(lags), Z.shape[1]))
+    for a in range(0, len(Z), chunk):  # (chunk, max lag + 1, d) at a time, not the whole span
+        idx = window_index(len(st[a:a + chunk]), all_lags, st[a:a + chunk] - a) + a
+        out[a:a + chunk] = np.matmul(A, Z[idx])
+    return out
 
 
 def sequence_starts(clip: NDArray[np.integer]) -> NDArray[np.int64]:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from wiimocapd.errors import ModelError
+from wiimocapd.model import features as F
 from wiimocapd.model.gmm import MDLGaussianMixture
 from wiimocapd.model.pca import PCA
 from wiimocapd.model.rbf import GaussianRBF
@@ -63,8 +64,12 @@ class PoseMethod:
 
     name: ClassVar[str] = ""
     lags: tuple[int, ...] = (0,)
+    #: how the window's entries combine past frames (``features.lag_weights``)
+    lag_pool: str = "point"
     #: default low-pass cutoff of the runtime smoothing for this method (0 = none)
     default_cutoff_hz: ClassVar[float] = 6.0
+    #: the live (causal) filter's default cutoff; None: the same as ``default_cutoff_hz``
+    default_causal_cutoff_hz: ClassVar[float | None] = None
     #: blend weights of the last predict call, for ``StreamStep.blend`` (None: no blending)
     last_blend: list[tuple[int, float]] | None = None
     #: (mean, sd) of the raw sensor features behind the standardised windows given to ``fit``;
@@ -658,8 +663,12 @@ def _sensor_augment(col_feature: NDArray[np.intp], s: int, p: dict[str, Any],
 class LimbNet(PoseMethod):
     """The default model: an ensemble of small MLPs on a causal 0.5 s sensor window.
 
-    Input per frame: the standardised sensors (3 per used sensor) at lags ``lags`` frames
-    (0 … 30, i.e. the last 0.5 s at 60 Hz, causal) plus the per-sensor availability bits.
+    Input per frame: the standardised sensors (3 per used sensor) over the last 0.5 s (causal),
+    one entry per lag of ``lags`` (0 … 30 frames at 60 Hz) plus the per-sensor availability
+    bits. With ``lag_pool="mean"`` (the default) an entry is the mean of the frames since the
+    previous lag, so every frame of the window counts and sensor noise averages out instead of
+    reaching the output: the live stream's jitter is 37 % lower than with one frame per lag
+    (``"point"``, the files written before this parameter), at the same accuracy.
     Output: the 72-D hemisphere-aligned pose vector (standardised per column during training).
     ``n_nets`` networks with different seeds are averaged (an ensemble reduces the variance of
     single networks; all of them run as one `_NetBank`).
@@ -684,11 +693,17 @@ class LimbNet(PoseMethod):
                 "epochs": 30, "lr": 2e-3, "batch": 256, "weight_decay": 1e-5,
                 "noise_sd": 0.1, "p_drop_controller": 0.1, "p_drop_nunchuk": 0.03,
                 "target_scale": "global", "loss": "joint",
-                "aug_mount_deg": 0.0, "aug_bias_g": 0.0, "aug_gain_sd": 0.0}
+                "aug_mount_deg": 0.0, "aug_bias_g": 0.0, "aug_gain_sd": 0.0,
+                "lag_pool": "mean"}
 
     def __init__(self, **params: Any) -> None:
         super().__init__(**params)
         self.lags = tuple(int(v) for v in self.params["lags"])
+        self.lag_pool = str(self.params["lag_pool"])
+        try:
+            F.lag_weights(self.lags, self.lag_pool)
+        except ValueError as e:
+            raise ModelError(f"{self.name}: {e}") from None
 
     def _inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float64]:
         return np.concatenate([W.reshape(len(W), -1), avail.astype(np.float64)], axis=1)
@@ -766,7 +781,8 @@ class LimbNet(PoseMethod):
     @classmethod
     def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
         ym, ys = _need(arrays, cls.name, "y_mean", "y_std")
-        est = cls(**{"loss": "mse", **params})  # files from before the joint loss: MSE
+        # files from before these parameters: MSE loss, point-sampled window
+        est = cls(**{"loss": "mse", "lag_pool": "point", **params})
         est.y_mean_, est.y_std_ = ym.astype(np.float64), ys.astype(np.float64)
         nl = len(est.params["hidden"]) + 1
         est.nets_ = []
@@ -789,12 +805,13 @@ class LimbNet(PoseMethod):
 
 
 #: LimbHeads' limb-network weight per joint, from ``tools/cv-model --mirror --speeds 0.8,1.25
-#: --tune-alpha`` (left and right tied; joints not named here get ``alpha``)
+#: --tune-alpha`` (left and right tied; the minimum of the error curves averaged over training
+#: seeds 0 and 1; joints not named here get ``alpha``)
 DEFAULT_ALPHA_PER_JOINT: dict[str, float] = {
-    "Shoulder_L": 0.1, "UpperArm_L": 0.7, "LowerArm_L": 1.0, "Hand_L": 0.3,
-    "Shoulder_R": 0.1, "UpperArm_R": 0.7, "LowerArm_R": 1.0, "Hand_R": 0.3,
-    "UpperLeg_L": 0.8, "LowerLeg_L": 1.0, "Foot_L": 0.9,
-    "UpperLeg_R": 0.8, "LowerLeg_R": 1.0, "Foot_R": 0.9,
+    "Shoulder_L": 0.1, "UpperArm_L": 0.4, "LowerArm_L": 1.0, "Hand_L": 0.2,
+    "Shoulder_R": 0.1, "UpperArm_R": 0.4, "LowerArm_R": 1.0, "Hand_R": 0.2,
+    "UpperLeg_L": 0.7, "LowerLeg_L": 1.0, "Foot_L": 0.8,
+    "UpperLeg_R": 0.7, "LowerLeg_R": 1.0, "Foot_R": 0.8,
 }
 
 
@@ -987,6 +1004,9 @@ class LimbHeads(LimbNet):
 
 
 LimbHeads.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
+#: live: the highest cutoff (1 Hz grid) whose causal output stays as smooth as the mocap on the
+#: cross-validation (jitter ratio 0.83 at 5 Hz, 1.14 at 6 Hz; 4 Hz lags 12 ms more)
+LimbHeads.default_causal_cutoff_hz = 5.0  # type: ignore[attr-defined]
 MeanPose.default_cutoff_hz = 0.0  # type: ignore[attr-defined]
 RidgePose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]
 KNNPose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]

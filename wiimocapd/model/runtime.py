@@ -14,7 +14,9 @@ tilt-only global rotation (no heading: ``header["root_tilt_only"] is True``).
 Smoothing (applied to the hemisphere-aligned pose vector, then renormalised):
 ``"offline"`` zero-phase Butterworth (``sosfiltfilt``, no lag, whole sequences only),
 ``"causal"`` the same Butterworth run forwards with carried state (what :meth:`stream` does, frame
-by frame), ``"none"``. ``stream().step()`` over the frames of a recording equals
+by frame), ``"none"``. The causal filter has its own cutoff (``causal_cutoff_hz`` in the header,
+the offline one for files without it): a causal filter lags, and where the raw output is smooth
+enough a higher cutoff buys back lag and accuracy. ``stream().step()`` over the frames of a recording equals
 ``predict(..., smooth="causal")`` over the same frames, up to float rounding.
 """
 
@@ -93,6 +95,7 @@ class PoseModel:
         self.x_mean, self.x_std = x_mean, x_std
         sm = header["smoothing"]
         self.cutoff_hz = float(sm["cutoff_hz"])
+        self.causal_cutoff_hz = float(sm.get("causal_cutoff_hz", self.cutoff_hz))
         self.filter_order = int(sm["order"])
         self.rate_hz = float(header.get("rate_hz", 60.0))
         self.lags = tuple(int(v) for v in header["lags"])
@@ -137,7 +140,7 @@ class PoseModel:
         """Standardised windows (n, n_lags, 3 * n_used); unavailable sensors at 0."""
         Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
                           np.repeat(au, 3, axis=1))
-        return Z[F.window_index(len(Z), self.lags)]
+        return F.windows(Z, self.lags, None, self._method.lag_pool)
 
     def _raw(self, Xa: NDArray[np.float64], av: NDArray[np.bool_]
              ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
@@ -177,11 +180,11 @@ class PoseModel:
         return F.decode_poses(V, self.reference)
 
     def _smooth(self, V: NDArray[np.float64], smooth: str) -> NDArray[np.float64]:
-        if smooth == "none" or self.cutoff_hz <= 0:
-            return V
-        if smooth == "offline":
+        if smooth == "offline" and self.cutoff_hz > 0:
             return ZeroPhaseLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
-        return CausalLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
+        if smooth == "causal" and self.causal_cutoff_hz > 0:
+            return CausalLowPass(self.causal_cutoff_hz, self.rate_hz, self.filter_order).filter(V)
+        return V
 
     def predict_clusters(self, X: Any, available: Any = None) -> NDArray[np.int64]:
         """The cluster (or -1) each frame is mapped with, for diagnostics."""
@@ -227,8 +230,11 @@ class StreamingEstimator:
         self._lags = np.asarray(model.lags)
         self._rep3 = np.repeat(np.arange(len(model.used_sensors)), 3)
         L = self._lag_max + 1
-        # ring rows of the window for each write position (oldest lag last)
-        self._window_rows = (np.arange(L)[:, None] - self._lags[None, :]) % L
+        # ring rows of the window for each write position (oldest lag last); with pooled lags
+        # every past frame (lag 0 … max) and the weights that combine them
+        self._pool = F.lag_weights(model.lags, model._method.lag_pool)
+        rows = self._lags if self._pool is None else np.arange(L)
+        self._window_rows = (np.arange(L)[:, None] - rows[None, :]) % L
         self.reset()
 
     def reset(self) -> None:
@@ -236,8 +242,8 @@ class StreamingEstimator:
         self._ring: NDArray[np.float64] | None = None
         self._pos = 0
         m = self.model
-        self._filter = (CausalLowPass(m.cutoff_hz, m.rate_hz, m.filter_order)
-                        if m.cutoff_hz > 0 else None)
+        self._filter = (CausalLowPass(m.causal_cutoff_hz, m.rate_hz, m.filter_order)
+                        if m.causal_cutoff_hz > 0 else None)
 
     def step(self, accel_g: Any, available: Any) -> StreamStep:
         """Estimate the pose for one frame.
@@ -274,6 +280,8 @@ class StreamingEstimator:
             self._pos = (self._pos + 1) % L
             self._ring[self._pos] = z
         W = self._ring[self._window_rows[self._pos]]
+        if self._pool is not None:
+            W = self._pool @ W
         if au.any():
             v, c = m._method.predict_one(W, au)
         else:
@@ -292,7 +300,8 @@ class StreamingEstimator:
 
 
 def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, ...],
-              cutoff_hz: float, order: int, seed: int) -> dict[str, Any]:
+              cutoff_hz: float, causal_cutoff_hz: float, order: int, seed: int
+              ) -> dict[str, Any]:
     sk = db.skeleton
     return {
         "format": MODEL_FORMAT,
@@ -316,7 +325,8 @@ def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, .
         "training_clips": [{"name": c.get("name"), "sha256": c.get("sha256"),
                             "frames": c.get("frames")} for c in db.clips],
         "lags": list(lags),
-        "smoothing": {"kind": "butterworth", "cutoff_hz": cutoff_hz, "order": order},
+        "smoothing": {"kind": "butterworth", "cutoff_hz": cutoff_hz,
+                      "causal_cutoff_hz": causal_cutoff_hz, "order": order},
         "trained_at_unix": None,
     }
 
@@ -326,7 +336,9 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     """Fit ``method`` on a database (all its frames) and return the model.
 
     ``sensors`` restricts the model to some of the layout's sensors (default all). ``params``
-    go to the method, except ``cutoff_hz`` / ``filter_order`` (smoothing; defaults per method).
+    go to the method, except ``cutoff_hz`` / ``causal_cutoff_hz`` / ``filter_order`` (smoothing;
+    defaults per method; the causal cutoff defaults to the method's own live default, or to
+    ``cutoff_hz`` for methods without one).
     """
     if method not in METHODS:
         raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
@@ -339,7 +351,15 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
                              f"{', '.join(db.layout.names)}")
     params = dict(params)
     cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
+    causal = params.pop("causal_cutoff_hz", None)
+    if causal is None:
+        causal = cls.default_causal_cutoff_hz
+    causal = cutoff if causal is None else float(causal)
     order = int(params.pop("filter_order", 2))
+    for name, hz in (("cutoff_hz", cutoff), ("causal_cutoff_hz", causal)):
+        if not 0.0 <= hz < db.rate_hz / 2:
+            raise ModelError(f"{name}: expected 0 (none) or a cutoff below "
+                             f"{db.rate_hz / 2:g} Hz (Nyquist), got {hz:g}")
     if "sensor_names" in cls.defaults():  # methods that need to know what they are given
         params.setdefault("sensor_names", list(used))
         params.setdefault("joint_names", list(db.skeleton.names))
@@ -352,11 +372,11 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     mu, sd = F.fit_scaler(X)
     Z = F.standardise(X, mu, sd)
     clip = np.asarray(db.clip, dtype=np.int64)
-    W = Z[F.window_index(len(Z), est.lags, F.sequence_starts(clip))]
+    W = F.windows(Z, est.lags, F.sequence_starts(clip), est.lag_pool)
     rng = np.random.default_rng(seed)
     est.input_scaler = (mu, sd)
     est.fit(W, Y, clip, rng, progress)
-    hdr = _hdr_base(db, method, used, est.lags, cutoff, order, seed)
+    hdr = _hdr_base(db, method, used, est.lags, cutoff, causal, order, seed)
     hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
     hdr["params"] = est.params
     return PoseModel(est, hdr, ref, mu, sd)
@@ -408,6 +428,10 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
         if tuple(header["lags"]) != tuple(est.lags):
             raise bad("lags in the header disagree with the method")
         model = PoseModel(est, header, ref, mu, sd)
+        for key in ("cutoff_hz", "causal_cutoff_hz"):
+            hz = getattr(model, key)
+            if not 0.0 <= hz < model.rate_hz / 2:  # also refuses NaN
+                raise bad(f"smoothing {key}: expected 0 (none) or below Nyquist, got {hz:g}")
         model.skeleton()
         # a dry run: shapes inside the method must agree with the joint set
         q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")
