@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 from wiimocapd.database import Database, build_from_bvh  # noqa: E402
 from wiimocapd.model import features as F  # noqa: E402
-from wiimocapd.model.metrics import angle_errors_deg  # noqa: E402
+from wiimocapd.model.metrics import angle_errors_deg, jitter_ratio, lag_ms  # noqa: E402
 from wiimocapd.model.pose_models import LimbHeads  # noqa: E402
 from wiimocapd.model.runtime import PoseModel, load_pose_model, train_model  # noqa: E402
 from wiimocapd.model.splits import split_paths  # noqa: E402
@@ -41,15 +41,21 @@ def main() -> int:
                     help="synthesise N sensor sessions of each plain clip (database seeds 0..N-1)")
     ap.add_argument("--mocap", default=str(ROOT.parent / "shared" / "mocap"))
     ap.add_argument("--work", default="/tmp/wiimocapd-cv", help="database cache")
-    ap.add_argument("--seed", type=int, default=0, help="training seed (the spread over seeds is "
-                    "the noise floor of a comparison)")
-    ap.add_argument("--save", metavar="DIR", help="also write each fold's model to DIR/foldK.npz")
+    ap.add_argument("--seed", default="0", metavar="N[,N...]",
+                    help="training seed, or several (scores and curves are then averaged over "
+                         "them: the spread over seeds is the noise floor of a comparison)")
+    ap.add_argument("--save", metavar="DIR", help="also write each fold's model to DIR/foldK.npz "
+                    "(DIR/foldK_seedN.npz with several seeds)")
     ap.add_argument("--load", metavar="DIR",
                     help="score the fold models saved by an earlier --save instead of training")
     ap.add_argument("--tune-alpha", action="store_true",
                     help="limbheads: also choose each limb joint's blend weight (alpha_per_joint, "
                          "left and right tied) on the folds, and print it with its CV score")
+    ap.add_argument("--live", action="store_true",
+                    help="also score the causal (live) filter at several cutoffs: angle error, "
+                         "jitter and lag (choosing causal_cutoff_hz)")
     a = ap.parse_args()
+    seeds = [int(v) for v in str(a.seed).split(",")]
     params: dict[str, object] = {}
     for item in a.param:
         k, _, v = item.partition("=")
@@ -73,31 +79,43 @@ def main() -> int:
     extra += [database(f"speed{v}", speed=float(v)) for v in a.speeds.split(",") if v]
     order = np.random.default_rng(0).permutation(len(db.clips))
     folds = [sorted(order[i::3].tolist()) for i in range(3)]
-    errs: list[float] = []
+    errs = np.zeros((len(seeds), 3))
     grids: list[np.ndarray] = []
-    for k, held in enumerate(folds):
-        t = time.monotonic()
-        rest = [i for i in range(len(db.clips)) if i not in held]
-        if a.load:
-            model = load_pose_model(Path(a.load) / f"fold{k}.npz")
-        else:
-            model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
-                                a.method, seed=a.seed, **params)
-        if a.save:
-            Path(a.save).mkdir(parents=True, exist_ok=True)
-            model.save(Path(a.save) / f"fold{k}.npz")
-        test = db.subset(held)
-        e = [angle_errors_deg(model.predict(np.asarray(test.sensors_g[r], dtype=np.float64),
-                                            smooth="offline"),
-                              F.tilt_only(test.quats[r])).reshape(-1)
-             for r in (test.clip_frames(c) for c in range(len(test.clips)))]
-        errs.append(float(np.concatenate(e).mean()))
-        print(f"fold {k + 1}/3: {errs[-1]:.3f} deg ({time.monotonic() - t:.0f} s)", flush=True)
-        if a.tune_alpha:
-            grids.append(alpha_grid(model, test))
+    lives: list[np.ndarray] = []
+    live_own: list[float] = []
+    for si, seed in enumerate(seeds):
+        for k, held in enumerate(folds):
+            t = time.monotonic()
+            rest = [i for i in range(len(db.clips)) if i not in held]
+            name = f"fold{k}.npz" if len(seeds) == 1 else f"fold{k}_seed{seed}.npz"
+            if a.load:
+                model = load_pose_model(Path(a.load) / name)
+            else:
+                model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
+                                    a.method, seed=seed, **params)
+            if a.save:
+                Path(a.save).mkdir(parents=True, exist_ok=True)
+                model.save(Path(a.save) / name)
+            test = db.subset(held)
+            e = [angle_errors_deg(model.predict(np.asarray(test.sensors_g[r], dtype=np.float64),
+                                                smooth="offline"),
+                                  F.tilt_only(test.quats[r])).reshape(-1)
+                 for r in (test.clip_frames(c) for c in range(len(test.clips)))]
+            errs[si, k] = float(np.concatenate(e).mean())
+            print(f"seed {seed} fold {k + 1}/3: {errs[si, k]:.3f} deg "
+                  f"({time.monotonic() - t:.0f} s)", flush=True)
+            if a.tune_alpha:
+                grids.append(alpha_grid(model, test))
+            if a.live:
+                lives.append(live_grid(model, test))
+                live_own.append(model.causal_cutoff_hz)
     print(f"{a.method} {params} mirror={a.mirror} speeds={a.speeds or '-'} "
           f"sessions={a.sessions} seed={a.seed}: "
-          f"folds {' '.join(f'{e:.2f}' for e in errs)}, mean {np.mean(errs):.3f} deg")
+          f"folds {' '.join(f'{e:.2f}' for e in errs.mean(axis=0))}, mean {errs.mean():.3f} deg"
+          + (f" (per seed {' '.join(f'{e:.3f}' for e in errs.mean(axis=1))})"
+             if len(seeds) > 1 else ""))
+    if a.live:
+        report_live(np.array(lives), live_own[0])
     if a.tune_alpha:
         report_alpha(np.array(grids), list(db.skeleton.names),
                      {n for _own, joints in LimbHeads.LIMBS for n in joints})
@@ -105,6 +123,43 @@ def main() -> int:
 
 
 ALPHAS = np.round(np.linspace(0.0, 1.0, 11), 2)
+LIVE_CUTOFFS = (3.0, 4.0, 5.0, 6.0, 8.0)
+
+
+def live_grid(model: PoseModel, test: Database) -> np.ndarray:
+    """(len(LIVE_CUTOFFS), 3): angle error, jitter ratio and lag (ms) of the causal filter at
+    each cutoff, over the fold's clips (angle: all frames; jitter and lag: clip means)."""
+    sk = model.skeleton()
+    raws, gts = [], []
+    for c in range(len(test.clips)):
+        r = test.clip_frames(c)
+        raws.append(model._raw(*model._check_inputs(
+            np.asarray(test.sensors_g[r], dtype=np.float64), None))[0])
+        gts.append(F.tilt_only(test.quats[r]))
+    own = model.causal_cutoff_hz
+    out = []
+    for hz in LIVE_CUTOFFS:
+        model.causal_cutoff_hz = hz
+        qs = [F.decode_poses(model._smooth(v, "causal"), model.reference) for v in raws]
+        out.append([np.concatenate([angle_errors_deg(q, g).reshape(-1)
+                                    for q, g in zip(qs, gts)]).mean(),
+                    np.mean([jitter_ratio(sk, q, g) for q, g in zip(qs, gts)]),
+                    np.mean([lag_ms(q, g) for q, g in zip(qs, gts)])])
+    model.causal_cutoff_hz = own
+    return np.array(out)
+
+
+def report_live(lives: np.ndarray, own: float) -> None:
+    """The causal filter's cutoff grid, mean over folds (and seeds)."""
+    m = lives.mean(axis=0)
+    print("live (causal) filter, mean over folds:\n  cutoff Hz  angle_err_deg  jitter_ratio  "
+          "lag_ms")
+    for hz, (e, j, lag) in zip(LIVE_CUTOFFS, m):
+        print(f"  {hz:9.1f}  {e:13.3f}  {j:12.2f}  {lag:6.0f}"
+              + ("   <- the model's causal_cutoff_hz" if hz == own else ""))
+    smooth = [hz for hz, row in zip(LIVE_CUTOFFS, m) if row[1] <= 1.0]
+    if smooth:
+        print(f"  highest cutoff as smooth as the mocap (jitter_ratio <= 1): {max(smooth):g} Hz")
 
 
 def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
@@ -130,7 +185,8 @@ def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
 
 
 def report_alpha(grids: np.ndarray, names: list[str], limb_joints: set[str]) -> None:
-    """The per-joint-type weight minimising the mean over folds, and the CV score it gives."""
+    """The per-joint-type weight minimising the mean over the fold models (folds, or folds ×
+    seeds), and the CV score it gives."""
     mean = grids.mean(axis=0)  # folds weighted equally, as the CV score
     curves: dict[str, np.ndarray] = {}  # joint -> error curve of its type (left and right tied)
     for j, n in enumerate(names):

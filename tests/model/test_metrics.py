@@ -71,6 +71,24 @@ def test_lag_of_a_delayed_estimate():
     assert metrics.lag_ms(early, q) == pytest.approx(-100.0)
 
 
+def test_lag_is_the_correlation_peak_nearest_zero():
+    """Periodic motion (a gait) correlates again a cycle later, and that peak can be the
+    higher one: here the estimate is a mix of the motion 3 frames late and, stronger, 27 frames
+    late; the reported lag is the nearer peak, 50 ms, not 450 ms."""
+    rng = np.random.default_rng(1)
+    kernel = np.hanning(15)
+    ang = np.stack([np.convolve(rng.normal(size=700), kernel, "same") for _ in range(18)], 1)
+    ang *= 0.3 / ang.std()
+
+    def motion(delay):
+        return quat.from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], (600, 18, 3)),
+                                    ang[100 - delay:700 - delay])
+
+    v = 0.4 * quat.log(motion(3)) + 1.0 * quat.log(motion(27))
+    est = quat.exp(v)
+    assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0)
+
+
 def test_jitter_ratio_grows_with_noise():
     q = _motion()
     noisy = quat.normalize(q + np.random.default_rng(1).normal(0, 0.01, q.shape))

@@ -17,9 +17,10 @@ Conventions (all documented in the eval output):
   = the ground truth's heading composed with the estimated tilt (heading taken from ground truth).
 - ``jitter_ratio``: mean jerk magnitude (third difference x rate^3) of those root-aligned joint
   positions, estimate / ground truth (1 = as smooth as the mocap).
-- ``lag_ms``: the delay (ms, positive = estimate late) maximising the summed cross-correlation
-  of all joints' mean-removed rotation-vector trajectories (``log(ref* q)`` per joint,
-  54 signals), searched over +-0.5 s.
+- ``lag_ms``: the delay (ms, positive = estimate late) at the peak nearest zero of the summed
+  cross-correlation of all joints' mean-removed rotation-vector trajectories (``log(ref* q)``
+  per joint, 54 signals), searched over +-0.5 s (the nearest peak, not the highest: a gait
+  cycle later the correlation peaks again).
 """
 
 from __future__ import annotations
@@ -96,7 +97,10 @@ def jitter_ratio(skeleton: Skeleton, est: NDArray[np.float64], gt: NDArray[np.fl
 
 def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 60.0,
            max_lag_s: float = 0.5) -> float:
-    """Cross-correlation delay of the estimate behind the ground truth (ms)."""
+    """Cross-correlation delay of the estimate behind the ground truth (ms): the correlation
+    peak nearest zero lag. Periodic motion (walking, running) correlates again a cycle or half
+    a cycle later, and that peak can be higher than the real one, so the global maximum over
+    the search range is taken only when the correlation has no positive peak inside it."""
     g, e = _tilt(gt), _tilt(est)
     ref = quat.mean_quaternion(g, axis=0)
     sg = quat.log(quat.multiply(quat.conjugate(ref)[None], g)).reshape(len(g), -1)
@@ -107,16 +111,14 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     m = min(int(round(max_lag_s * rate_hz)), n - 2)
     if m < 1:
         return 0.0
-    best, best_c = 0, -np.inf
-    for lag in range(-m, m + 1):
-        # estimate late by `lag`: est[t + lag] ~ gt[t]
-        if lag >= 0:
-            c = np.sum(se[lag:] * sg[: n - lag]) / (n - lag)
-        else:
-            c = np.sum(se[: n + lag] * sg[-lag:]) / (n + lag)
-        if c > best_c:
-            best, best_c = lag, c
-    return float(1000.0 * best / rate_hz)
+    lags = np.arange(-m, m + 1)
+    # estimate late by `lag`: est[t + lag] ~ gt[t]
+    c = np.array([np.sum(se[lag:] * sg[: n - lag]) / (n - lag) if lag >= 0
+                  else np.sum(se[: n + lag] * sg[-lag:]) / (n + lag) for lag in lags])
+    inner = np.arange(1, len(c) - 1)
+    peaks = inner[(c[inner] >= c[inner - 1]) & (c[inner] >= c[inner + 1]) & (c[inner] > 0)]
+    best = (peaks[np.argmin(np.abs(lags[peaks]))] if len(peaks) else int(np.argmax(c)))
+    return float(1000.0 * lags[best] / rate_hz)
 
 
 def clip_metrics(skeleton: Skeleton, est: NDArray[np.float64], gt: NDArray[np.float64],

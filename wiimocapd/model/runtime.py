@@ -16,8 +16,8 @@ Smoothing (applied to the hemisphere-aligned pose vector, then renormalised):
 ``"causal"`` the same Butterworth run forwards with carried state (what :meth:`stream` does, frame
 by frame), ``"none"``. The causal filter has its own cutoff (``causal_cutoff_hz`` in the header,
 the offline one for files without it): a causal filter lags, and where the raw output is smooth
-enough a higher cutoff buys back lag and accuracy. ``stream().step()`` over the frames of a recording equals
-``predict(..., smooth="causal")`` over the same frames, up to float rounding.
+enough a higher cutoff buys back lag and accuracy. ``stream().step()`` over the frames of a
+recording equals ``predict(..., smooth="causal")`` over the same frames, up to float rounding.
 """
 
 from __future__ import annotations
