@@ -62,6 +62,7 @@ curve_client_keys_file = "/etc/wiimocapd/clients.keys"
 sndhwm = 20
 
 [smoothing]
+filter = "one_euro"
 min_cutoff_hz = 0.5
 beta = 0.02
 d_cutoff_hz = 2
@@ -82,7 +83,8 @@ json = "auto"
     assert c.publish.endpoints[2] == "tcp://0.0.0.0:6001" and c.publish.sndhwm == 20
     assert c.publish.curve_secret_key_file == "/etc/wiimocapd/server.key_secret"
     assert c.publish.curve_client_keys_file == "/etc/wiimocapd/clients.keys"
-    assert c.smoothing == cfg.SmoothingConfig(0.5, 0.02, 2.0)
+    assert c.smoothing == cfg.SmoothingConfig(filter="one_euro", min_cutoff_hz=0.5, beta=0.02,
+                                              d_cutoff_hz=2.0)
     assert isinstance(c.smoothing.d_cutoff_hz, float)
     assert c.capture.rate_hz == 50.0 and c.capture.reconnect_after_s == 2.0
     assert c.logging == cfg.LoggingConfig("debug", None)
@@ -176,6 +178,8 @@ json = 1
     ("[publish]\ncurve_client_keys_file = '/k'\n", "needs publish.curve_secret_key_file"),
     ("model = 3\n", "model: expected a table"),
     ("[smoothing]\nmin_cutoff_hz = 0\n", "smoothing.min_cutoff_hz: expected > 0.0"),
+    ("[smoothing]\nfilter = \"kalman\"\n", "smoothing.filter: expected one of"),
+    ("[smoothing]\ncutoff_hz = 30\n", "smoothing.cutoff_hz"),
     ("[capture]\nrate_hz = true\n", "capture.rate_hz: expected a number"),
     ("this is = not toml", "not valid TOML"),
 ])
@@ -192,3 +196,17 @@ def test_unreadable_file_is_a_config_error(tmp_path: Path) -> None:
 def test_parse_config_works_on_plain_dicts() -> None:
     c = parse_config({"capture": {"rate_hz": 100}})
     assert c.capture.rate_hz == 100.0 and c.source is None
+
+
+def test_the_example_config_is_every_default() -> None:
+    """systemd/wiimocapd.toml documents every section; it must parse to the built-in defaults
+    (so it cannot drift from the code)."""
+    example = Path(__file__).resolve().parent.parent / "systemd" / "wiimocapd.toml"
+    c = load_config(str(example), {})
+    assert dataclasses.replace(c, source=None) == parse_config({})
+    text = example.read_text()
+    for f in dataclasses.fields(cfg.Config):
+        if f.name not in ("source", "controllers"):
+            assert f"[{f.name}]" in text, f.name
+            for g in dataclasses.fields(getattr(c, f.name)):
+                assert g.name in text, f"{f.name}.{g.name}"

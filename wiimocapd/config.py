@@ -85,8 +85,17 @@ class PublishConfig:
 
 @dataclass(frozen=True)
 class SmoothingConfig:
-    """One Euro filter on joint rotations (Casiez 2012): cutoff in Hz, beta per rad/s."""
+    """The live pose stream's causal filter, on the pose vector before it is published.
 
+    ``filter``: ``"model"`` (the model's own: a Butterworth at its ``causal_cutoff_hz``, the one
+    its figures were measured with), ``"butterworth"`` (the same filter at ``cutoff_hz``),
+    ``"one_euro"`` (Casiez 2012: ``min_cutoff_hz`` at rest, rising by ``beta`` Hz per unit/s of
+    pose-vector speed, derivative low-passed at ``d_cutoff_hz``; less lag on fast motion,
+    more smoothing at rest) or ``"none"``.
+    """
+
+    filter: str = "model"
+    cutoff_hz: float = 5.0
     min_cutoff_hz: float = 1.0
     beta: float = 0.1
     d_cutoff_hz: float = 1.0
@@ -197,6 +206,17 @@ def _level(x: Any) -> tuple[Any, str]:
     return x, f"expected one of {', '.join(LOG_LEVELS)}, got {x!r}"
 
 
+def _choice(*options: str) -> Check:
+    """One of ``options`` (strings)."""
+
+    def check(x: Any) -> tuple[Any, str]:
+        if isinstance(x, str) and x in options:
+            return x, ""
+        return x, f"expected one of {', '.join(repr(o) for o in options)}, got {x!r}"
+
+    return check
+
+
 def _json_mode(x: Any) -> tuple[Any, str]:
     """``"auto"`` (None), true or false."""
     if x == "auto" or x is None:
@@ -209,6 +229,8 @@ def _json_mode(x: Any) -> tuple[Any, str]:
 _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
     "model": (ModelConfig, {"path": _path, "fallback_to_bundled": _bool}),
     "smoothing": (SmoothingConfig, {
+        "filter": _choice("model", "butterworth", "one_euro", "none"),
+        "cutoff_hz": _num(0.0, 29.0, lo_open=True),  # below the 60 Hz stream's Nyquist
         "min_cutoff_hz": _num(0.0, 1000.0, lo_open=True),
         "beta": _num(0.0, 1000.0),
         "d_cutoff_hz": _num(0.0, 1000.0, lo_open=True),

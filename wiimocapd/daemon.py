@@ -42,7 +42,7 @@ from .capture import sources
 from .capture.link import ControllerLink
 from .capture.pipeline import LiveCapture
 from .capture.snapshot import SensorFrame, SnapshotBuffer
-from .config import Config, SlotConfig, load_config
+from .config import Config, SlotConfig, SmoothingConfig, load_config
 from .errors import ModelError, WiimocapError
 from .logs import configure_logging
 from .publish import wire
@@ -127,9 +127,26 @@ class FittedModel:
     joints_version: int
     estimator: Any = None
 
-    def new_stream(self) -> Any:
-        """A fresh causal estimator (smoothing state starts empty)."""
-        return self.model.stream()
+    def new_stream(self, smoothing: SmoothingConfig | None = None) -> Any:
+        """A fresh causal estimator (smoothing state starts empty), smoothing as configured."""
+        return self.model.stream(live_filter(smoothing or SmoothingConfig(), self.model))
+
+
+def live_filter(smoothing: SmoothingConfig, model: Any) -> Callable[[], Any] | None:
+    """The ``[smoothing]`` section as a filter factory for ``PoseModel.stream`` (None: the
+    model's own causal filter)."""
+    from .model.smoothing import CausalLowPass, OneEuroFilter
+
+    if smoothing.filter == "model":
+        return None
+    if smoothing.filter == "none":
+        return lambda: None
+    if smoothing.filter == "butterworth":
+        return lambda: CausalLowPass(smoothing.cutoff_hz, model.rate_hz, model.filter_order)
+    if smoothing.filter == "one_euro":
+        return lambda: OneEuroFilter(rate_hz=model.rate_hz, min_cutoff_hz=smoothing.min_cutoff_hz,
+                                     beta=smoothing.beta, d_cutoff_hz=smoothing.d_cutoff_hz)
+    raise ValueError(f"smoothing.filter: unknown filter {smoothing.filter!r}")
 
 
 def frame_availability(connected: np.ndarray, ticks_since_fresh: np.ndarray) -> np.ndarray:
@@ -529,7 +546,7 @@ class Daemon:
                 new = dataclasses.replace(new, publish=old.publish)
         if new.logging != old.logging:
             configure_logging(as_json=new.logging.json, level=new.logging.level)
-        fitted.estimator = fitted.new_stream()
+        fitted.estimator = fitted.new_stream(new.smoothing)
         self.fitted = fitted
         self.config = new
         self.metrics.reloads += 1
@@ -581,7 +598,7 @@ class Daemon:
 
     def run(self) -> int:
         """The tick loop (call from the thread that should own the socket). Returns 0."""
-        self.fitted.estimator = self.fitted.new_stream()
+        self.fitted.estimator = self.fitted.new_stream(self.config.smoothing)
         self.publisher = self._open_publisher(self.config)
         watchdog_s = watchdog_interval_s()
         next_watchdog = self.clock()
@@ -599,7 +616,8 @@ class Daemon:
             self.metrics.started_mono = self.clock()
             log.info("daemon_started", source=self.source.kind, model=str(self.fitted.path),
                      joints=len(self.fitted.skeleton["joints"]),
-                     rate_hz=self.config.capture.rate_hz, sensors=list(self.names))
+                     rate_hz=self.config.capture.rate_hz, sensors=list(self.names),
+                     smoothing=self.config.smoothing.filter)
             for frame in self.source.frames:
                 if self.stop_event.is_set():
                     break

@@ -205,9 +205,13 @@ class PoseModel:
         return self._method.predict_one(np.asarray(W, dtype=np.float64),
                                         np.ones(len(self.used_sensors), bool))[0]
 
-    def stream(self) -> StreamingEstimator:
-        """A causal frame-by-frame estimator (own state; one per live stream)."""
-        return StreamingEstimator(self)
+    def stream(self, live_filter: Callable[[], Any] | None = None) -> StreamingEstimator:
+        """A causal frame-by-frame estimator (own state; one per live stream).
+
+        ``live_filter`` replaces the model's causal low-pass: a factory called at every
+        reset, returning a filter (``f(vector) -> vector``, e.g. a ``CausalLowPass`` or
+        ``OneEuroFilter``) or None for no smoothing."""
+        return StreamingEstimator(self, live_filter)
 
     # -- persistence ----------------------------------------------------------------------------
 
@@ -224,8 +228,9 @@ class StreamingEstimator:
     """Causal, O(1) per frame: a ring buffer of the last standardised frames for the window,
     the method on one row, and the causal Butterworth state."""
 
-    def __init__(self, model: PoseModel) -> None:
+    def __init__(self, model: PoseModel, live_filter: Callable[[], Any] | None = None) -> None:
         self.model = model
+        self._live_filter = live_filter
         self._lag_max = max(model.lags)
         self._lags = np.asarray(model.lags)
         self._rep3 = np.repeat(np.arange(len(model.used_sensors)), 3)
@@ -242,8 +247,11 @@ class StreamingEstimator:
         self._ring: NDArray[np.float64] | None = None
         self._pos = 0
         m = self.model
-        self._filter = (CausalLowPass(m.causal_cutoff_hz, m.rate_hz, m.filter_order)
-                        if m.causal_cutoff_hz > 0 else None)
+        if self._live_filter is not None:
+            self._filter = self._live_filter()
+        else:
+            self._filter = (CausalLowPass(m.causal_cutoff_hz, m.rate_hz, m.filter_order)
+                            if m.causal_cutoff_hz > 0 else None)
 
     def step(self, accel_g: Any, available: Any) -> StreamStep:
         """Estimate the pose for one frame.
