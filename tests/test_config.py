@@ -179,7 +179,11 @@ json = 1
     ("model = 3\n", "model: expected a table"),
     ("[smoothing]\nmin_cutoff_hz = 0\n", "smoothing.min_cutoff_hz: expected > 0.0"),
     ("[smoothing]\nfilter = \"kalman\"\n", "smoothing.filter: expected one of"),
-    ("[smoothing]\ncutoff_hz = 30\n", "smoothing.cutoff_hz"),
+    ("[smoothing]\nfilter = 'butterworth'\ncutoff_hz = 30\n",
+     r"smoothing.cutoff_hz: expected below capture.rate_hz / 2 = 30 Hz"),
+    ("[smoothing]\nfilter = 'butterworth'\ncutoff_hz = 20\n[capture]\nrate_hz = 30\n",
+     "smoothing.cutoff_hz: expected below"),
+    ("[smoothing]\ncutoff_hz = 'fast'\n", "smoothing.cutoff_hz: expected a number"),
     ("[capture]\nrate_hz = true\n", "capture.rate_hz: expected a number"),
     ("this is = not toml", "not valid TOML"),
 ])

@@ -147,7 +147,7 @@ def test_sighup_reloads_model_and_config_without_dropping_the_stream(tmp_path: P
             before = [_first_pose(sub), *_poses_for(sub, 0.8)]
             cfg.write_text(f'[model]\npath = "{model_path("ridge")}"\n'
                            f'[publish]\nendpoints = ["{endpoint}"]\n'
-                           '[logging]\nlevel = "debug"\n')
+                           '[logging]\nlevel = "debug"\n[smoothing]\nfilter = "one_euro"\n')
             proc.send_signal(signal.SIGHUP)
             after = _poses_for(sub, 1.2)
         finally:
@@ -158,6 +158,7 @@ def test_sighup_reloads_model_and_config_without_dropping_the_stream(tmp_path: P
     events = _log_events(log)
     reloaded = [e for e in events if e["event"] == "reloaded"]
     assert len(reloaded) == 1 and reloaded[0]["model"].endswith("ridge.npz")
+    assert reloaded[0]["smoothing"] == "one_euro"  # [smoothing] re-read with the rest
     # endpoints unchanged: not re-bound (a re-bind would make subscribers reconnect)
     assert sum(e["event"] == "publisher_bound" for e in events) == 1
     assert [e for e in events if e["event"] == "reload_started"]

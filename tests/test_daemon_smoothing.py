@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -30,14 +31,15 @@ def frames(fitted):
 
 
 def _stream(fitted, X, smoothing):
-    st = fitted.new_stream(smoothing)
+    config = None if smoothing is None else dataclasses.replace(parse_config({}),
+                                                                smoothing=smoothing)
+    st = fitted.new_stream(config)
     return np.stack([st.step(x.reshape(8, 3), np.ones(8, bool)).quat for x in X])
 
 
 def test_model_filter_is_the_default_and_the_models_own(fitted, frames):
     assert parse_config({}).smoothing.filter == "model"
     want = fitted.model.predict(frames, smooth="causal")
-    np.testing.assert_allclose(_stream(fitted, frames, None), want, atol=1e-5)
     np.testing.assert_allclose(_stream(fitted, frames, SmoothingConfig()), want, atol=1e-5)
 
 
@@ -69,4 +71,13 @@ def test_one_euro_filter_smooths_the_stream(fitted, frames):
 
 def test_unknown_filter_is_refused(fitted):
     with pytest.raises(ValueError, match="smoothing.filter"):
-        live_filter(SmoothingConfig(filter="kalman"), fitted.model)
+        live_filter(SmoothingConfig(filter="kalman"), 60.0)
+
+
+def test_a_capture_rate_other_than_the_models_is_warned(fitted):
+    from structlog.testing import capture_logs
+
+    with capture_logs() as logs:
+        fitted.new_stream(parse_config({}))
+        fitted.new_stream(parse_config({"capture": {"rate_hz": 50}}))
+    assert [e["capture_rate_hz"] for e in logs if e["event"] == "rate_mismatch"] == [50.0]

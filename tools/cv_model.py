@@ -89,7 +89,8 @@ def main() -> int:
             rest = [i for i in range(len(db.clips)) if i not in held]
             name = f"fold{k}.npz" if len(seeds) == 1 else f"fold{k}_seed{seed}.npz"
             if a.load:
-                model = load_pose_model(Path(a.load) / name)
+                per_seed = Path(a.load) / f"fold{k}_seed{seed}.npz"  # saved with several seeds
+                model = load_pose_model(per_seed if per_seed.exists() else Path(a.load) / name)
             else:
                 model = train_model(Database.concat([d.subset(rest) for d in (db, *extra)]),
                                     a.method, seed=seed, **params)
@@ -138,14 +139,16 @@ def live_grid(model: PoseModel, test: Database) -> np.ndarray:
         gts.append(F.tilt_only(test.quats[r]))
     own = model.causal_cutoff_hz
     out = []
-    for hz in LIVE_CUTOFFS:
-        model.causal_cutoff_hz = hz
-        qs = [F.decode_poses(model._smooth(v, "causal"), model.reference) for v in raws]
-        out.append([np.concatenate([angle_errors_deg(q, g).reshape(-1)
-                                    for q, g in zip(qs, gts)]).mean(),
-                    np.mean([jitter_ratio(sk, q, g) for q, g in zip(qs, gts)]),
-                    np.mean([lag_ms(q, g) for q, g in zip(qs, gts)])])
-    model.causal_cutoff_hz = own
+    try:
+        for hz in LIVE_CUTOFFS:
+            model.causal_cutoff_hz = hz
+            qs = [F.decode_poses(model._smooth(v, "causal"), model.reference) for v in raws]
+            out.append([np.concatenate([angle_errors_deg(q, g).reshape(-1)
+                                        for q, g in zip(qs, gts)]).mean(),
+                        np.mean([jitter_ratio(sk, q, g) for q, g in zip(qs, gts)]),
+                        np.nanmean([lag_ms(q, g) for q, g in zip(qs, gts)])])
+    finally:
+        model.causal_cutoff_hz = own
     return np.array(out)
 
 

@@ -88,7 +88,8 @@ class SmoothingConfig:
     """The live pose stream's causal filter, on the pose vector before it is published.
 
     ``filter``: ``"model"`` (the model's own: a Butterworth at its ``causal_cutoff_hz``, the one
-    its figures were measured with), ``"butterworth"`` (the same filter at ``cutoff_hz``),
+    its figures were measured with), ``"butterworth"`` (the same filter at ``cutoff_hz``, which
+    is used by this filter only),
     ``"one_euro"`` (Casiez 2012: ``min_cutoff_hz`` at rest, rising by ``beta`` Hz per unit/s of
     pose-vector speed, derivative low-passed at ``d_cutoff_hz``; less lag on fast motion,
     more smoothing at rest) or ``"none"``.
@@ -230,7 +231,7 @@ _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
     "model": (ModelConfig, {"path": _path, "fallback_to_bundled": _bool}),
     "smoothing": (SmoothingConfig, {
         "filter": _choice("model", "butterworth", "one_euro", "none"),
-        "cutoff_hz": _num(0.0, 29.0, lo_open=True),  # below the 60 Hz stream's Nyquist
+        "cutoff_hz": _num(0.0, 500.0, lo_open=True),  # and below capture.rate_hz / 2
         "min_cutoff_hz": _num(0.0, 1000.0, lo_open=True),
         "beta": _num(0.0, 1000.0),
         "d_cutoff_hz": _num(0.0, 1000.0, lo_open=True),
@@ -409,6 +410,11 @@ def parse_config(
         source=source,
         **{name: _section(p, name, tables[name]) for name in _SECTIONS},
     )
+    sm, rate = config.smoothing, config.capture.rate_hz
+    checked = not any(ln.startswith(("smoothing.", "capture.rate_hz")) for ln in p.lines)
+    if checked and sm.filter == "butterworth" and not sm.cutoff_hz < rate / 2:
+        p.add("smoothing.cutoff_hz", f"expected below capture.rate_hz / 2 = {rate / 2:g} Hz "
+              f"(Nyquist), got {sm.cutoff_hz:g}")
     if p.lines:
         where = source or "configuration"
         raise ConfigError(f"{where}: {len(p.lines)} problem(s):\n  " + "\n  ".join(p.lines))

@@ -127,14 +127,23 @@ class FittedModel:
     joints_version: int
     estimator: Any = None
 
-    def new_stream(self, smoothing: SmoothingConfig | None = None) -> Any:
-        """A fresh causal estimator (smoothing state starts empty), smoothing as configured."""
-        return self.model.stream(live_filter(smoothing or SmoothingConfig(), self.model))
+    def new_stream(self, config: Config | None = None) -> Any:
+        """A fresh causal estimator (smoothing state starts empty), smoothed as ``config``
+        says (default: the model's own filter)."""
+        if config is None:
+            return self.model.stream()
+        if abs(config.capture.rate_hz - self.model.rate_hz) > 1e-6:
+            log.warning("rate_mismatch", capture_rate_hz=config.capture.rate_hz,
+                        model_rate_hz=self.model.rate_hz,
+                        hint="the model's window and filter assume its own rate")
+        return self.model.stream(live_filter(config.smoothing, config.capture.rate_hz,
+                                             self.model.filter_order))
 
 
-def live_filter(smoothing: SmoothingConfig, model: Any) -> Callable[[], Any] | None:
+def live_filter(smoothing: SmoothingConfig, rate_hz: float,
+                order: int = 2) -> Callable[[], Any] | None:
     """The ``[smoothing]`` section as a filter factory for ``PoseModel.stream`` (None: the
-    model's own causal filter)."""
+    model's own causal filter), designed for the tick rate ``rate_hz``."""
     from .model.smoothing import CausalLowPass, OneEuroFilter
 
     if smoothing.filter == "model":
@@ -142,9 +151,9 @@ def live_filter(smoothing: SmoothingConfig, model: Any) -> Callable[[], Any] | N
     if smoothing.filter == "none":
         return lambda: None
     if smoothing.filter == "butterworth":
-        return lambda: CausalLowPass(smoothing.cutoff_hz, model.rate_hz, model.filter_order)
+        return lambda: CausalLowPass(smoothing.cutoff_hz, rate_hz, order)
     if smoothing.filter == "one_euro":
-        return lambda: OneEuroFilter(rate_hz=model.rate_hz, min_cutoff_hz=smoothing.min_cutoff_hz,
+        return lambda: OneEuroFilter(rate_hz=rate_hz, min_cutoff_hz=smoothing.min_cutoff_hz,
                                      beta=smoothing.beta, d_cutoff_hz=smoothing.d_cutoff_hz)
     raise ValueError(f"smoothing.filter: unknown filter {smoothing.filter!r}")
 
@@ -546,11 +555,12 @@ class Daemon:
                 new = dataclasses.replace(new, publish=old.publish)
         if new.logging != old.logging:
             configure_logging(as_json=new.logging.json, level=new.logging.level)
-        fitted.estimator = fitted.new_stream(new.smoothing)
+        fitted.estimator = fitted.new_stream(new)
         self.fitted = fitted
         self.config = new
         self.metrics.reloads += 1
         log.info("reloaded", model=str(fitted.path), joints_version=fitted.joints_version,
+                 smoothing=new.smoothing.filter,
                  endpoints=self.publisher.endpoints if self.publisher else None)
         self.notifier.ready(self._status_text())
 
@@ -598,7 +608,7 @@ class Daemon:
 
     def run(self) -> int:
         """The tick loop (call from the thread that should own the socket). Returns 0."""
-        self.fitted.estimator = self.fitted.new_stream(self.config.smoothing)
+        self.fitted.estimator = self.fitted.new_stream(self.config)
         self.publisher = self._open_publisher(self.config)
         watchdog_s = watchdog_interval_s()
         next_watchdog = self.clock()

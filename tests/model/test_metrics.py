@@ -74,19 +74,23 @@ def test_lag_of_a_delayed_estimate():
 def test_lag_is_the_correlation_peak_nearest_zero():
     """Periodic motion (a gait) correlates again a cycle later, and that peak can be the
     higher one: here the estimate is a mix of the motion 3 frames late and, stronger, 27 frames
-    late; the reported lag is the nearer peak, 50 ms, not 450 ms."""
+    late; the reported lag is the nearer peak, 50 ms, not 450 ms. A peak under half the
+    highest is not a lag (a 20 % echo 2 frames early); a constant estimate has none."""
     rng = np.random.default_rng(1)
     kernel = np.hanning(15)
-    ang = np.stack([np.convolve(rng.normal(size=700), kernel, "same") for _ in range(18)], 1)
+    ang = np.stack([np.convolve(rng.normal(size=720), kernel, "same") for _ in range(18)], 1)
     ang *= 0.3 / ang.std()
 
     def motion(delay):
         return quat.from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], (600, 18, 3)),
                                     ang[100 - delay:700 - delay])
 
-    v = 0.4 * quat.log(motion(3)) + 1.0 * quat.log(motion(27))
-    est = quat.exp(v)
+    est = quat.exp(0.6 * quat.log(motion(3)) + 1.0 * quat.log(motion(27)))
     assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0)
+    echo = quat.exp(1.0 * quat.log(motion(20)) + 0.2 * quat.log(motion(-2)))
+    assert metrics.lag_ms(echo, motion(0)) == pytest.approx(1000.0 * 20 / 60)
+    assert np.isnan(metrics.lag_ms(np.repeat(motion(0)[:1], 600, axis=0), motion(0)))
+    assert metrics.lag_ms(motion(0), motion(0)) == 0.0
 
 
 def test_jitter_ratio_grows_with_noise():

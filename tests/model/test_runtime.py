@@ -136,6 +136,18 @@ def _rewrite(src, dst, header_fn=None, drop=None):
             zout.writestr(item, data)
 
 
+def _as_old_file(model, tmp_path, section, key):
+    """``model`` saved as a file from before ``header[section][key]`` existed, loaded back."""
+    model.save(tmp_path / "new.npz")
+
+    def drop(h):
+        h[section] = {k: v for k, v in h[section].items() if k != key}
+        return h
+
+    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop)
+    return load_pose_model(tmp_path / "old.npz")
+
+
 def test_corrupt_and_mismatched_files_refused(db, tmp_path):
     m = train_model(db.subset([0]), "knn")
     good = tmp_path / "good.npz"
@@ -157,8 +169,8 @@ def test_corrupt_and_mismatched_files_refused(db, tmp_path):
     other_fmt = tmp_path / "fmt.npz"
     _rewrite(good, other_fmt, lambda h: {**h, "format": "wiimocapd.database"})
     cases += [bad_method, bad_sensors, bad_joints, no_arr, other_fmt]
-    for i, sm in enumerate([{"causal_cutoff_hz": 45.0}, {"cutoff_hz": -1.0},
-                            {"causal_cutoff_hz": "fast"}]):
+    for i, sm in enumerate([{"causal_cutoff_hz": 45.0}, {"cutoff_hz": 30.0},
+                            {"causal_cutoff_hz": "fast"}, {"cutoff_hz": float("nan")}]):
         cases.append(tmp_path / f"smoothing{i}.npz")
         _rewrite(good, cases[-1], lambda h, sm=sm: {**h, "smoothing": {**h["smoothing"], **sm}})
     for path in cases:
@@ -210,13 +222,7 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
     m.save(tmp_path / "new.npz")
     np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
                                   m.predict(X))
-
-    def drop_key(h):
-        h["params"] = {k: v for k, v in h["params"].items() if k != "alpha_per_joint"}
-        return h
-
-    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
-    old = load_pose_model(tmp_path / "old.npz")
+    old = _as_old_file(m, tmp_path, "params", "alpha_per_joint")
     assert old._method.params["alpha_per_joint"] == {}
     np.testing.assert_allclose(old.predict(X, smooth="none"), half, atol=1e-6)
     for bad, msg in [({"Hips": 1.0}, "no limb joint"), ({"Hand_L": 1.5}, "within")]:
@@ -229,14 +235,7 @@ def test_files_without_lag_pool_load_as_point_sampled(db, tmp_path):
     """Model files from before pooled windows: their networks were trained on point samples."""
     m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
                     limb_hidden=[8], lag_pool="point")
-    m.save(tmp_path / "new.npz")
-
-    def drop_key(h):
-        h["params"] = {k: v for k, v in h["params"].items() if k != "lag_pool"}
-        return h
-
-    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
-    old = load_pose_model(tmp_path / "old.npz")
+    old = _as_old_file(m, tmp_path, "params", "lag_pool")
     assert old._method.lag_pool == "point"
     X = db.sensors_g[db.clip_frames(2)]
     np.testing.assert_array_equal(old.predict(X), m.predict(X))
@@ -260,16 +259,20 @@ def test_live_filter_has_its_own_cutoff(db, tmp_path):
     st = m8.stream()
     got = np.stack([st.step(x.reshape(8, 3), np.ones(8, bool)).quat for x in X])
     np.testing.assert_allclose(got, m8.predict(X, smooth="causal"), atol=1e-5)
-    m8.save(tmp_path / "new.npz")
-
-    def drop_key(h):
-        h["smoothing"] = {k: v for k, v in h["smoothing"].items() if k != "causal_cutoff_hz"}
-        return h
-
-    _rewrite(tmp_path / "new.npz", tmp_path / "old.npz", drop_key)
-    old = load_pose_model(tmp_path / "old.npz")
+    old = _as_old_file(m8, tmp_path, "smoothing", "causal_cutoff_hz")
     assert old.causal_cutoff_hz == 4.0
     np.testing.assert_allclose(old.predict(X, smooth="causal"), m4.predict(X, smooth="causal"),
                                atol=1e-12)
     with pytest.raises(ModelError, match="Nyquist"):
         train_model(db.subset([0, 1]), "ridge", causal_cutoff_hz=30.0)
+
+
+def test_negative_cutoffs_in_old_files_still_mean_no_smoothing(db, tmp_path):
+    m = train_model(db.subset([0]), "ridge")
+    m.save(tmp_path / "m.npz")
+    _rewrite(tmp_path / "m.npz", tmp_path / "neg.npz",
+             lambda h: {**h, "smoothing": {"kind": "butterworth", "cutoff_hz": -1.0, "order": 2}})
+    old = load_pose_model(tmp_path / "neg.npz")
+    X = db.sensors_g[db.clip_frames(0)]
+    for smooth in ("offline", "causal"):
+        np.testing.assert_array_equal(old.predict(X, smooth=smooth), m.predict(X, smooth="none"))

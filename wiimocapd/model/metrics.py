@@ -17,10 +17,11 @@ Conventions (all documented in the eval output):
   = the ground truth's heading composed with the estimated tilt (heading taken from ground truth).
 - ``jitter_ratio``: mean jerk magnitude (third difference x rate^3) of those root-aligned joint
   positions, estimate / ground truth (1 = as smooth as the mocap).
-- ``lag_ms``: the delay (ms, positive = estimate late) at the peak nearest zero of the summed
-  cross-correlation of all joints' mean-removed rotation-vector trajectories (``log(ref* q)``
-  per joint, 54 signals), searched over +-0.5 s (the nearest peak, not the highest: a gait
-  cycle later the correlation peaks again).
+- ``lag_ms``: the delay (ms, positive = estimate late) at the peak nearest zero (of those at
+  least half the highest) of the normalised cross-correlation (Pearson, over the overlap) of
+  all joints' mean-removed rotation-vector trajectories (``log(ref* q)`` per joint,
+  54 signals), searched over +-0.5 s (the nearest peak, not the highest: a gait cycle later
+  the correlation peaks again); NaN for an estimate that hardly moves (the mean pose).
 """
 
 from __future__ import annotations
@@ -97,10 +98,11 @@ def jitter_ratio(skeleton: Skeleton, est: NDArray[np.float64], gt: NDArray[np.fl
 
 def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 60.0,
            max_lag_s: float = 0.5) -> float:
-    """Cross-correlation delay of the estimate behind the ground truth (ms): the correlation
-    peak nearest zero lag. Periodic motion (walking, running) correlates again a cycle or half
-    a cycle later, and that peak can be higher than the real one, so the global maximum over
-    the search range is taken only when the correlation has no positive peak inside it."""
+    """Cross-correlation delay of the estimate behind the ground truth (ms): of the correlation
+    peaks at least half as high as the highest, the one nearest zero lag. Periodic motion
+    (walking, running) correlates again a cycle or half a cycle later, and that peak can be
+    higher than the real one. NaN when the estimate hardly moves (rms motion under a tenth of
+    the mocap's, e.g. the mean pose) or never correlates positively with the motion."""
     g, e = _tilt(gt), _tilt(est)
     ref = quat.mean_quaternion(g, axis=0)
     sg = quat.log(quat.multiply(quat.conjugate(ref)[None], g)).reshape(len(g), -1)
@@ -111,13 +113,25 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     m = min(int(round(max_lag_s * rate_hz)), n - 2)
     if m < 1:
         return 0.0
+    eg = float(np.mean(sg * sg))
+    # an estimate that moves less than a tenth of the motion (rms) has no lag to speak of
+    if not (eg > 1e-12 and np.mean(se * se) > 1e-2 * eg):
+        return float("nan")
     lags = np.arange(-m, m + 1)
-    # estimate late by `lag`: est[t + lag] ~ gt[t]
-    c = np.array([np.sum(se[lag:] * sg[: n - lag]) / (n - lag) if lag >= 0
-                  else np.sum(se[: n + lag] * sg[-lag:]) / (n + lag) for lag in lags])
+    c = np.zeros(len(lags))
+    for i, lag in enumerate(lags):
+        # estimate late by `lag`: est[t + lag] ~ gt[t]; normalised over the overlap (Pearson),
+        # so an exact copy scores 1 at its true delay and nothing scores higher
+        a, b = (se[lag:], sg[: n - lag]) if lag >= 0 else (se[: n + lag], sg[-lag:])
+        den = np.sqrt(np.sum(a * a) * np.sum(b * b))
+        c[i] = np.sum(a * b) / den if den > 0 else 0.0
+    top = float(c.max())
+    if not top > 0.0:
+        return float("nan")
     inner = np.arange(1, len(c) - 1)
-    peaks = inner[(c[inner] >= c[inner - 1]) & (c[inner] >= c[inner + 1]) & (c[inner] > 0)]
-    best = (peaks[np.argmin(np.abs(lags[peaks]))] if len(peaks) else int(np.argmax(c)))
+    peaks = inner[(c[inner] >= c[inner - 1]) & (c[inner] >= c[inner + 1])
+                  & (c[inner] >= 0.5 * top)]
+    best = peaks[np.argmin(np.abs(lags[peaks]))] if len(peaks) else int(np.argmax(c))
     return float(1000.0 * lags[best] / rate_hz)
 
 

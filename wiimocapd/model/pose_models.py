@@ -1006,7 +1006,7 @@ class LimbHeads(LimbNet):
 LimbHeads.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
 #: live: the highest cutoff (1 Hz grid) whose causal output stays as smooth as the mocap on the
 #: cross-validation (``tools/cv-model --live``: jitter ratio 0.97 at 5 Hz, 1.34 at 6 Hz; 4 Hz
-#: lags 15 ms more and is 0.19° less accurate live)
+#: lags 13 ms more and is 0.19° less accurate live)
 LimbHeads.default_causal_cutoff_hz = 5.0  # type: ignore[attr-defined]
 MeanPose.default_cutoff_hz = 0.0  # type: ignore[attr-defined]
 RidgePose.default_cutoff_hz = 6.0  # type: ignore[attr-defined]

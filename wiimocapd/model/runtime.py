@@ -17,7 +17,9 @@ Smoothing (applied to the hemisphere-aligned pose vector, then renormalised):
 by frame), ``"none"``. The causal filter has its own cutoff (``causal_cutoff_hz`` in the header,
 the offline one for files without it): a causal filter lags, and where the raw output is smooth
 enough a higher cutoff buys back lag and accuracy. ``stream().step()`` over the frames of a
-recording equals ``predict(..., smooth="causal")`` over the same frames, up to float rounding.
+recording equals ``predict(..., smooth="causal")`` over the same frames, up to float rounding
+(with the model's own filter; ``stream(live_filter=...)`` replaces it, as the daemon's
+``[smoothing]`` does).
 """
 
 from __future__ import annotations
@@ -226,7 +228,8 @@ class PoseModel:
 
 class StreamingEstimator:
     """Causal, O(1) per frame: a ring buffer of the last standardised frames for the window,
-    the method on one row, and the causal Butterworth state."""
+    the method on one row, and the live filter's state (the model's causal Butterworth unless
+    ``live_filter`` gives another)."""
 
     def __init__(self, model: PoseModel, live_filter: Callable[[], Any] | None = None) -> None:
         self.model = model
@@ -438,8 +441,9 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
         model = PoseModel(est, header, ref, mu, sd)
         for key in ("cutoff_hz", "causal_cutoff_hz"):
             hz = getattr(model, key)
-            if not 0.0 <= hz < model.rate_hz / 2:  # also refuses NaN
-                raise bad(f"smoothing {key}: expected 0 (none) or below Nyquist, got {hz:g}")
+            if not hz < model.rate_hz / 2:  # also refuses NaN; <= 0 is "none", as always
+                raise bad(f"smoothing {key}: expected a cutoff below Nyquist "
+                          f"({model.rate_hz / 2:g} Hz) or 0 (none), got {hz:g}")
         model.skeleton()
         # a dry run: shapes inside the method must agree with the joint set
         q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")
