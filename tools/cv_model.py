@@ -127,16 +127,23 @@ ALPHAS = np.round(np.linspace(0.0, 1.0, 11), 2)
 LIVE_CUTOFFS = (3.0, 4.0, 5.0, 6.0, 8.0)
 
 
+def clip_raws(model: PoseModel, test: Database) -> list[np.ndarray]:
+    """The unsmoothed pose vectors of each of the fold's clips (each its own sequence)."""
+    return [model._raw(*model._check_inputs(
+        np.asarray(test.sensors_g[test.clip_frames(c)], dtype=np.float64), None))[0]
+        for c in range(len(test.clips))]
+
+
+def clip_truths(test: Database) -> list[np.ndarray]:
+    """The ground-truth poses of each of the fold's clips, root tilt only (as scored)."""
+    return [F.tilt_only(test.quats[test.clip_frames(c)]) for c in range(len(test.clips))]
+
+
 def live_grid(model: PoseModel, test: Database) -> np.ndarray:
     """(len(LIVE_CUTOFFS), 3): angle error, jitter ratio and lag (ms) of the causal filter at
     each cutoff, over the fold's clips (angle: all frames; jitter and lag: clip means)."""
     sk = model.skeleton()
-    raws, gts = [], []
-    for c in range(len(test.clips)):
-        r = test.clip_frames(c)
-        raws.append(model._raw(*model._check_inputs(
-            np.asarray(test.sensors_g[r], dtype=np.float64), None))[0])
-        gts.append(F.tilt_only(test.quats[r]))
+    raws, gts = clip_raws(model, test), clip_truths(test)
     own = model.causal_cutoff_hz
     out = []
     try:
@@ -175,13 +182,11 @@ def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
     for alpha in (0.0, 1.0):
         est.params.update(alpha=alpha, alpha_per_joint={})
         est._fold()
-        outs.append([model._smooth(model._raw(*model._check_inputs(
-            np.asarray(test.sensors_g[test.clip_frames(c)], dtype=np.float64), None))[0],
-            "offline") for c in range(len(test.clips))])
+        outs.append([model._smooth(v, "offline") for v in clip_raws(model, test)])
     est.params.clear()
     est.params.update(saved)
     est._fold()
-    gts = [F.tilt_only(test.quats[test.clip_frames(c)]) for c in range(len(test.clips))]
+    gts = clip_truths(test)
     return np.array([np.concatenate([
         angle_errors_deg(F.decode_poses((1 - w) * g + w * lm, model.reference), gt)
         for g, lm, gt in zip(*outs, gts)]).mean(axis=0) for w in ALPHAS])

@@ -184,9 +184,15 @@ class PoseModel:
     def _smooth(self, V: NDArray[np.float64], smooth: str) -> NDArray[np.float64]:
         if smooth == "offline" and self.cutoff_hz > 0:
             return ZeroPhaseLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
-        if smooth == "causal" and self.causal_cutoff_hz > 0:
-            return CausalLowPass(self.causal_cutoff_hz, self.rate_hz, self.filter_order).filter(V)
-        return V
+        live = self.causal_filter() if smooth == "causal" else None
+        return V if live is None else live.filter(V)
+
+    def causal_filter(self) -> CausalLowPass | None:
+        """The model's own live filter, fresh (None: no smoothing): what ``smooth="causal"``
+        and :meth:`stream` apply unless given another."""
+        if self.causal_cutoff_hz <= 0:
+            return None
+        return CausalLowPass(self.causal_cutoff_hz, self.rate_hz, self.filter_order)
 
     def predict_clusters(self, X: Any, available: Any = None) -> NDArray[np.int64]:
         """The cluster (or -1) each frame is mapped with, for diagnostics."""
@@ -210,7 +216,7 @@ class PoseModel:
     def stream(self, live_filter: Callable[[], Any] | None = None) -> StreamingEstimator:
         """A causal frame-by-frame estimator (own state; one per live stream).
 
-        ``live_filter`` replaces the model's causal low-pass: a factory called at every
+        ``live_filter`` replaces the model's :meth:`causal_filter`: a factory called at every
         reset, returning a filter (``f(vector) -> vector``, e.g. a ``CausalLowPass`` or
         ``OneEuroFilter``) or None for no smoothing."""
         return StreamingEstimator(self, live_filter)
@@ -233,7 +239,7 @@ class StreamingEstimator:
 
     def __init__(self, model: PoseModel, live_filter: Callable[[], Any] | None = None) -> None:
         self.model = model
-        self._live_filter = live_filter
+        self._live_filter = live_filter or model.causal_filter
         self._lag_max = max(model.lags)
         self._lags = np.asarray(model.lags)
         self._rep3 = np.repeat(np.arange(len(model.used_sensors)), 3)
@@ -249,12 +255,7 @@ class StreamingEstimator:
         """Forget the history (window and filter): the next frame starts a new sequence."""
         self._ring: NDArray[np.float64] | None = None
         self._pos = 0
-        m = self.model
-        if self._live_filter is not None:
-            self._filter = self._live_filter()
-        else:
-            self._filter = (CausalLowPass(m.causal_cutoff_hz, m.rate_hz, m.filter_order)
-                            if m.causal_cutoff_hz > 0 else None)
+        self._filter = self._live_filter()
 
     def step(self, accel_g: Any, available: Any) -> StreamStep:
         """Estimate the pose for one frame.
@@ -362,9 +363,7 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
                              f"{', '.join(db.layout.names)}")
     params = dict(params)
     cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
-    causal = params.pop("causal_cutoff_hz", None)
-    if causal is None:
-        causal = cls.default_causal_cutoff_hz
+    causal = params.pop("causal_cutoff_hz", cls.default_causal_cutoff_hz)
     causal = cutoff if causal is None else float(causal)
     order = int(params.pop("filter_order", 2))
     for name, hz in (("cutoff_hz", cutoff), ("causal_cutoff_hz", causal)):
