@@ -70,12 +70,15 @@ def test_unit_essentials() -> None:
     assert s["PrivateDevices"] == ["no"] and s["DeviceAllow"] == ["char-hidraw rw"]
     for key, value in [("ProtectSystem", "strict"), ("ProtectHome", "yes"), ("PrivateTmp", "yes"),
                        ("NoNewPrivileges", "yes"), ("CapabilityBoundingSet", ""),
-                       ("AmbientCapabilities", ""), ("MemoryDenyWriteExecute", "yes"),
+                       ("AmbientCapabilities", ""),
+                       # numba's compiled model step needs executable pages (systemd/README.md)
+                       ("MemoryDenyWriteExecute", "no"), ("CacheDirectory", "wiimocapd"),
                        ("IPAddressDeny", "any"), ("IPAddressAllow", "localhost"),
                        ("UMask", "0077"), ("RuntimeDirectory", "wiimocapd"),
                        ("StateDirectory", "wiimocapd"), ("ConfigurationDirectory", "wiimocapd")]:
         assert s[key] == [value], key
     assert s["RestrictAddressFamilies"] == ["AF_UNIX AF_INET AF_INET6 AF_NETLINK"]
+    assert "NUMBA_CACHE_DIR=/var/cache/wiimocapd" in s["Environment"]
     assert "@system-service" in s["SystemCallFilter"]
 
 

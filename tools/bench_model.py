@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from wiimocapd.database import Database, build_from_bvh  # noqa: E402
+from wiimocapd.model.pose_models import frame_kernel  # noqa: E402
 from wiimocapd.model.runtime import train_model  # noqa: E402
 
 
@@ -77,8 +78,12 @@ def main() -> int:
         print(f"database: synthesised {len(paths)} clips, {db.n_frames} frames in "
               f"{time.monotonic() - t:.1f} s (simulated controllers + capture pipeline)")
     Xq = np.asarray(db.sensors_g[: min(3000, db.n_frames)], dtype=np.float64)
+    kernel, why = frame_kernel()
     print("\nstep = the live StreamingEstimator.step (window, predict, causal low-pass, decode to "
-          "unit quaternions);\npredict = the method's forward pass alone on one window\n")
+          "unit quaternions);\npredict = the method's forward pass alone on one window; neural "
+          "models (limbheads, limbnet) through "
+          + ("the compiled one-frame kernel (wiimocapd/model/frame_kernel.py)" if kernel else
+             f"numpy: the compiled kernel is unavailable ({why})") + "\n")
     print("| method | train s (all clips) | predict p50 ms | predict p99 ms | step p50 ms "
           "| step p99 ms | batch frames/s |")
     print("|---|---|---|---|---|---|---|")
@@ -96,6 +101,13 @@ def main() -> int:
         print(f"| {m} | {tt:.1f} | {np.percentile(pt, 50):.4f} | {np.percentile(pt, 99):.4f} "
               f"| {np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} | {fps:,.0f} |",
               flush=True)
+    for m, model in models.items():
+        bank = getattr(model._method, "_bank", None)
+        if bank is not None and bank.live_nbytes:
+            f32 = sum(a.nbytes for st in bank.stacks for a in (st[2], st[3], *st[4], *st[5]))
+            print(f"{m}: weights {(f32 + bank.Wo.nbytes) / 1e6:.2f} MB as the float32 batch bank, "
+                  f"{bank.live_nbytes / 1e6:.2f} MB as the kernel's 16-bit program (a frame reads "
+                  f"the rows of its nonzero inputs only)")
     if not a.no_augmented:
         # the default configuration: every clip, its mirror image and two tempo variants
         paths = sorted(Path(a.mocap).glob("*.bvh"))

@@ -45,6 +45,7 @@ from .capture.snapshot import SensorFrame, SnapshotBuffer
 from .config import Config, SlotConfig, SmoothingConfig, load_config
 from .errors import ModelError, WiimocapError
 from .logs import configure_logging
+from .model.pose_models import frame_kernel
 from .publish import wire
 from .publish.publisher import (
     SkeletonBeacon,
@@ -628,6 +629,10 @@ class Daemon:
                      joints=len(self.fitted.skeleton["joints"]),
                      rate_hz=self.config.capture.rate_hz, sensors=list(self.names),
                      smoothing=self.config.smoothing.filter)
+            _kernel, why = frame_kernel()
+            if why:
+                log.warning("frame_kernel_unavailable", reason=why,
+                            effect="neural models run through numpy, ~1.7x slower per frame")
             for frame in self.source.frames:
                 if self.stop_event.is_set():
                     break

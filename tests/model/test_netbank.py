@@ -8,7 +8,7 @@ import pytest
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
-from wiimocapd.model.pose_models import _MLP, _NetBank, _sensor_augment
+from wiimocapd.model.pose_models import _MLP, _fixed16, _NetBank, _sensor_augment
 
 
 def _net(rng, sizes):
@@ -18,6 +18,8 @@ def _net(rng, sizes):
 
 
 def _forward(Ws, bs, X):
+    """The network in float64, with the bank's 16-bit fixed-point weights."""
+    Ws = [q * sc[:, None].astype(np.float64) for q, sc in map(_fixed16, Ws)]
     h = X
     for W, b in zip(Ws[:-1], bs[:-1]):
         h = np.maximum(h @ W + b, 0.0)
@@ -48,6 +50,15 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     np.testing.assert_allclose(got, want, atol=2e-5)
     one = np.concatenate([bank(X[i:i + 1]) for i in range(5)])
     np.testing.assert_allclose(one, got[:5], atol=1e-6)
+    # the compiled one-frame kernel: the same, also with zero inputs (skipped rows), missing
+    # sensors zeroed and a row of zeros
+    Xz = X[:8].copy()
+    Xz[1, ::2] = 0.0
+    Xz[2, 14:20] = 0.0
+    Xz[3] = 0.0
+    want_z = bank(Xz)
+    for i in range(len(Xz)):
+        np.testing.assert_allclose(bank.one(Xz[i]), want_z[i], atol=1e-5)
     # one hidden layer: the whole-row stack has no batched layer at all
     Ws, bs = _net(rng, [n_in, 8, n_out])
     Wl, bl = _net(rng, [4, 8, 2])
@@ -57,6 +68,20 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     want[:, 3:5] += _forward(Wl, bl, X[:, :4].astype(np.float64))
     np.testing.assert_allclose(bank(X), want, atol=2e-5)
     np.testing.assert_allclose(bank(X[:1]), want[:1], atol=2e-5)
+    np.testing.assert_allclose(bank.one(X[0]), want[0], atol=2e-5)
+
+
+def test_fixed16_weights_are_within_half_a_step_of_each_row():
+    rng = np.random.default_rng(3)
+    W = rng.normal(0, 1, (40, 30)) * rng.lognormal(0, 2, (40, 1))  # rows of very different size
+    W[5] = 0.0  # a row of zeros stays zeros
+    q, sc = _fixed16(W)
+    assert q.dtype == np.int16 and sc.dtype == np.float32 and sc.shape == (40,)
+    assert (np.abs(q).max(axis=1)[np.arange(40) != 5] == 32767).all()
+    err = np.abs(q * sc[:, None].astype(np.float64) - W)
+    row_max = np.abs(W).max(axis=1, keepdims=True)
+    assert (err <= row_max / 65534 * (1 + 1e-6)).all()
+    assert (q[5] == 0).all()
 
 
 def test_bank_refuses_networks_of_different_depth():
@@ -137,3 +162,37 @@ def test_session_augmentation_rotates_each_strap_once_per_window():
     cos = np.einsum("nlsk,lsk->nls", back, orig) / np.linalg.norm(orig, axis=-1) ** 2
     ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     assert 2.0 < ang.mean() < 12.0  # ~10° rms rotation, seen as the angle of each vector
+
+
+_NO_EXEC_MEMORY = """
+import ctypes, sys
+import numpy as np
+# PR_SET_MDWE(PR_MDWE_REFUSE_EXEC_GAIN): what systemd's MemoryDenyWriteExecute=yes enforces
+if ctypes.CDLL(None, use_errno=True).prctl(65, 1, 0, 0, 0) != 0:
+    print("MDWE unsupported")
+    sys.exit(0)
+from wiimocapd.model.pose_models import _NetBank, frame_kernel
+kernel, why = frame_kernel()
+assert kernel is None and "executable memory" in why, why
+rng = np.random.default_rng(0)
+Ws = [rng.normal(0, 0.3, (6, 8)), rng.normal(0, 0.3, (8, 3))]
+bs = [rng.normal(0, 0.1, 8), rng.normal(0, 0.1, 3)]
+bank = _NetBank(6, np.zeros(3), [(Ws, bs, np.arange(3), None)])
+x = rng.normal(0, 1, 6).astype(np.float32)
+np.testing.assert_allclose(bank.one(x), bank(x[None])[0], atol=1e-6)
+print("fell back")
+"""
+
+
+def test_without_executable_memory_the_bank_runs_through_numpy():
+    """Under systemd's MemoryDenyWriteExecute=yes numba cannot load: the bank says why and
+    computes the same outputs through numpy instead of failing."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", _NO_EXEC_MEMORY], capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    if "MDWE unsupported" in proc.stdout:
+        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
+    assert "fell back" in proc.stdout

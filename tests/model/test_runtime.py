@@ -211,10 +211,13 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
     glob = refold(alpha=0.0, alpha_per_joint={})
     half = refold(alpha=0.5, alpha_per_joint={})
     lo, hand = names.index("LowerArm_L"), names.index("Hand_R")
-    np.testing.assert_allclose(mixed[:, lo], limb[:, lo], atol=1e-6)
-    np.testing.assert_allclose(mixed[:, hand], glob[:, hand], atol=1e-6)
+    # the bank quantises the blend-weighted output layers per row (_fixed16), so two blends
+    # agree to its rounding, ~1e-6 here, not to float32's
+    tol = 1e-5
+    np.testing.assert_allclose(mixed[:, lo], limb[:, lo], atol=tol)
+    np.testing.assert_allclose(mixed[:, hand], glob[:, hand], atol=tol)
     others = [j for j in range(len(names)) if j not in (lo, hand)]
-    np.testing.assert_allclose(mixed[:, others], half[:, others], atol=1e-6)
+    np.testing.assert_allclose(mixed[:, others], half[:, others], atol=tol)
     assert np.abs(limb[:, lo] - glob[:, lo]).max() > 1e-3  # the two really differ
     # an old file: its parameters have no alpha_per_joint, so every limb joint gets alpha
     m._method.params.update(alpha=0.5, alpha_per_joint=per_joint)
@@ -224,7 +227,7 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
                                   m.predict(X))
     old = _as_old_file(m, tmp_path, "params", "alpha_per_joint")
     assert old._method.params["alpha_per_joint"] == {}
-    np.testing.assert_allclose(old.predict(X, smooth="none"), half, atol=1e-6)
+    np.testing.assert_allclose(old.predict(X, smooth="none"), half, atol=tol)
     for bad, msg in [({"Hips": 1.0}, "no limb joint"), ({"Hand_L": 1.5}, "within")]:
         with pytest.raises(ModelError, match=msg):
             train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],

@@ -520,6 +520,32 @@ class _MLP:
         return h @ self.Ws[-1] + self.bs[-1]
 
 
+_FRAME_KERNEL: list[tuple[Any, str]] = []
+
+
+def frame_kernel() -> tuple[Any, str]:
+    """The compiled one-frame kernel (module `frame_kernel`) and "", or None and why it is
+    unavailable: numba missing, or no executable memory for its machine code (systemd's
+    ``MemoryDenyWriteExecute=yes``, SELinux's execmem). Without it the neural models run the
+    same weights through numpy, ~1.7× slower per frame. Looked up once per process."""
+    if not _FRAME_KERNEL:
+        try:
+            from wiimocapd.model import frame_kernel as K
+            _FRAME_KERNEL.append((K, ""))
+        except (ImportError, OSError) as e:
+            _FRAME_KERNEL.append((None, f"{type(e).__name__}: {e}"))
+    return _FRAME_KERNEL[0]
+
+
+def _fixed16(W: NDArray[np.float64]) -> tuple[NDArray[np.int16], NDArray[np.float32]]:
+    """``W`` (a, b) as int16 with one float32 scale per row: ``W ~ q * scale[:, None]``, each
+    row's largest weight at ±32767, so a weight is off by at most 1/65534 of its row's largest
+    (the outputs by ~1e-5 of their range: 0.002° of joint angle)."""
+    sc = (np.abs(W).max(axis=1) / 32767.0).astype(np.float32)
+    sc[sc == 0] = 1.0
+    return np.rint(W / sc[:, None].astype(np.float64)).astype(np.int16), sc
+
+
 class _NetBank:
     """Several ReLU MLPs of equal depth evaluated as one network, for the per-frame step.
 
@@ -540,6 +566,11 @@ class _NetBank:
         if len({len(Ws) for Ws, _, _, _ in units}) != 1:
             raise ModelError("networks of one model must have the same number of layers")
         f32 = np.float32
+        # 16-bit fixed-point weights, one scale per row (one input's weights), for both paths:
+        # the one-frame kernel reads half the bytes, and batch and live compute the same model
+        fixed = [[_fixed16(W) for W in Ws] for Ws, _bs, _cols, _src in units]
+        units = [([(q.astype(f32) * sc[:, None]).astype(np.float64) for q, sc in fx], bs, cols, src)
+                 for fx, (_Ws, bs, cols, src) in zip(fixed, units)]
         groups: dict[tuple[int, ...], list[int]] = {}
         for u, (Ws, _bs, _cols, src) in enumerate(units):
             n_src = -1 if src is None else len(src)
@@ -576,6 +607,82 @@ class _NetBank:
             Wo[np.ix_(np.arange(r0, r0 + Ws[-1].shape[0]), cols)] += Ws[-1]
             bo[cols] += bs[-1]
         self.Wo, self.bo = Wo.astype(f32), bo
+        self._n_in = n_in
+        self.live_nbytes = 0
+        self._kernel, _why = frame_kernel()
+        if self._kernel is not None:
+            self._program(n_in, units, fixed, list(groups.values()))
+            self.one(np.zeros(n_in, f32))  # compile now (or load the cache), not on a live frame
+
+    def _program(self, n_in: int, units: list[tuple[list[NDArray[np.float64]], Any,
+                                                     NDArray[np.intp], Any]],
+                 fixed: list[list[tuple[NDArray[np.int16], NDArray[np.float32]]]],
+                 members: list[list[int]]) -> None:
+        """The bank as a `frame_kernel` program: the same stacks, one DENSE row per layer
+        (the whole-row first layers as units reading the same row), one OUTPUT row per
+        network into its own output columns, so no zero weight is stored."""
+        K = self._kernel
+        prog: list[list[int]] = []
+        q_parts: list[NDArray[np.int16]] = []
+        s_parts: list[NDArray[np.float32]] = []
+        b_parts: list[NDArray[np.float32]] = []
+        i_parts: list[NDArray[np.int64]] = []
+        size = {"q": 0, "s": 0, "b": 0, "i": 0}
+
+        def put(parts: list[Any], key: str, arrays: list[NDArray[Any]], dtype: Any) -> int:
+            at = size[key]
+            for arr in arrays:
+                parts.append(np.asarray(arr, dtype=dtype).reshape(-1))
+                size[key] += arr.size
+            return at
+
+        def dense(mem: list[int], layer: int, x: int, xs: int, y: int) -> tuple[int, int]:
+            qs = [fixed[u][layer] for u in mem]
+            a, H = qs[0][0].shape
+            prog.append([K.DENSE, len(mem), a, H, put(q_parts, "q", [q for q, _ in qs], np.int16),
+                         put(s_parts, "s", [sc for _, sc in qs], np.float32),
+                         put(b_parts, "b", [units[u][1][layer] for u in mem], np.float32),
+                         x, xs, y, H])
+            return y, H
+
+        top = n_in  # act: the input row, then each stack's gathered input and layers
+        for (src, U, *_), mem in zip(self.stacks, members):
+            if src is None:  # every unit reads the whole row
+                prev, H = dense(mem, 0, 0, 0, top)
+            else:
+                a = len(src) // U
+                prog.append([K.GATHER, put(i_parts, "i", [src], np.int64), U * a, 0, top])
+                prev, H = dense(mem, 0, top, a, top + U * a)
+                top += U * a
+            top += U * H
+            for layer in range(1, len(fixed[mem[0]]) - 1):
+                prev, H = dense(mem, layer, prev, H, top)
+                top += U * H
+            for i, u in enumerate(mem):
+                q, sc = fixed[u][-1]
+                prog.append([K.OUTPUT, H, q.shape[1], put(q_parts, "q", [q], np.int16),
+                             put(s_parts, "s", [sc], np.float32), prev + i * H,
+                             put(i_parts, "i", [units[u][2]], np.int64)])
+        self._prog = np.array([r + [0] * (K.ROW - len(r)) for r in prog], dtype=np.int64)
+        self._q = np.concatenate(q_parts)
+        self._scale = np.concatenate(s_parts)
+        self._bias = np.concatenate(b_parts) if b_parts else np.zeros(0, np.float32)
+        self._index = np.concatenate(i_parts) if i_parts else np.zeros(0, np.int64)
+        self._n_act = top
+        #: bytes of weights the one-frame kernel can read (int16 weights, float32 row scales)
+        self.live_nbytes = self._q.nbytes + self._scale.nbytes + self._bias.nbytes
+
+    def one(self, x: NDArray[Any]) -> NDArray[np.float64]:
+        """One input row (n_in,) -> the output (n_out,): the same as ``self(x[None])[0]`` up
+        to float32 rounding, in one compiled call that skips the weights of zero inputs
+        (`frame_kernel`), or through numpy where the kernel is unavailable."""
+        if self._kernel is None:
+            return self(np.asarray(x, dtype=np.float32)[None])[0]
+        act = np.empty(self._n_act, dtype=np.float32)
+        act[:self._n_in] = x
+        out = self.bo.copy()
+        self._kernel.run(self._prog, self._q, self._scale, self._bias, self._index, act, out)
+        return out
 
     def __call__(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
         n = len(X)
@@ -769,6 +876,9 @@ class LimbNet(PoseMethod):
 
     def predict(self, W, avail):  # type: ignore[no-untyped-def]
         return self._bank(self._input_row(W, avail)), np.full(len(W), -1)
+
+    def predict_one(self, W, avail):  # type: ignore[no-untyped-def]
+        return self._bank.one(self._input_row(W[None], avail[None])[0]), -1
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
