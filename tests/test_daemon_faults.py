@@ -107,3 +107,28 @@ def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
     assert len(leds) >= 2 and all(w == set_leds(slot=1) for w in leds)
     events = [e["event"] for e in logs]
     assert "wiimote_lost" in events and events.count("wiimote_connected") >= 5
+
+
+def test_status_of_a_looped_replay_restarts_with_each_pass() -> None:
+    """``--replay --loop`` builds new links each pass, their counters at zero: the status rows
+    must not difference the new link's counters against the old one's (once shown as -44
+    reports/s and 1,445 dropped in the demo)."""
+    from daemon_support import RECORDING
+
+    from wiimocapd.daemon import SourceSpec, StatusTracker, open_source
+
+    config = parse_config({})
+    with structlog.testing.capture_logs():
+        source = open_source(SourceSpec(replay=str(RECORDING), fast=True, loop=True), config)
+        tracker = StatusTracker(config.controllers.slots)
+        rows, links_seen, next_t = [], set(), 1.0
+        for frame in source.frames:
+            links_seen.update(id(lk) for lk in source.links)
+            if frame.t >= next_t:
+                rows += [r for r in tracker.rows(frame.t, source.links) if r.state == "streaming"]
+                next_t += 0.5
+            if len(links_seen) > 2 * len(config.controllers.slots) and frame.t > next_t - 0.2:
+                break  # a third pass has begun
+    assert len(links_seen) > 2 * len(config.controllers.slots)
+    assert rows and all(r.reports_per_s > 50 for r in rows), [r.reports_per_s for r in rows]
+    assert all(r.dropped < 0.2 * 100 * 10 for r in rows), [r.dropped for r in rows]

@@ -310,13 +310,16 @@ class StatusTracker:
     """Per-slot link health over the last :data:`STATS_WINDOW_S`, from the links' counters.
 
     Sampled once per status period by the tick thread; ``dropped`` estimates the data reports
-    missing against :data:`NOMINAL_REPORT_HZ` while streaming (plus the undecodable ones).
+    missing against :data:`NOMINAL_REPORT_HZ` while streaming (plus the undecodable ones). A slot
+    whose link is replaced (each pass of ``--replay --loop`` builds new links, their counters
+    at zero) starts its window again: counters of two links are not one series.
     """
 
     def __init__(self, slots: Sequence[SlotConfig]) -> None:
         self.slots = {s.slot: s for s in slots}
         self._hist: dict[int, deque[tuple[float, int, float, int]]] = {
             s: deque() for s in self.slots}
+        self._link: dict[int, ControllerLink] = {}
         self._last_state: dict[int, str] = {}
 
     def rows(self, t: float, links: Sequence[ControllerLink]) -> list[wire.ControllerStatus]:
@@ -338,13 +341,16 @@ class StatusTracker:
             if session is not None:
                 unusable = int(sum(session.stats.unusable.values()))
             hist = self._hist[n]
+            if self._link.get(n) is not link:
+                self._link[n] = link
+                hist.clear()
             hist.append((t, st.reports, gap, unusable))
             while len(hist) > 1 and t - hist[0][0] > STATS_WINDOW_S:
                 hist.popleft()
             t0, r0, _, u0 = hist[0]
             span = t - t0
             received = st.reports - r0
-            rate = received / span if span > 0 else st.reports_per_s
+            rate = received / span if span > 0 else st.recent_rate()
             dropped = 0
             if state == "streaming" and span > 0:
                 dropped = max(0, round(span * NOMINAL_REPORT_HZ) - received)

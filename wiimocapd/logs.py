@@ -35,7 +35,10 @@ _to_json: Final = structlog.processors.JSONRenderer(sort_keys=False)
 
 def journald_json(logger: WrappedLogger, method_name: str, event_dict: EventDict) -> str:
     """Render one event as ``<N>{json}``: systemd reads the ``<N>`` as the journal priority."""
-    return f"<{SYSLOG_PRIORITY.get(method_name, 6)}>{_to_json(logger, method_name, event_dict)}"
+    rendered = _to_json(logger, method_name, event_dict)
+    if isinstance(rendered, bytes):  # only with a bytes-returning serializer (e.g. orjson)
+        rendered = rendered.decode("utf-8")
+    return f"<{SYSLOG_PRIORITY.get(method_name, 6)}>{rendered}"
 
 
 def _level_number(level: int | str) -> int:

@@ -40,6 +40,14 @@ class LinkStats:
     reports_per_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def recent_rate(self) -> float:
+        """Reports per second over the last full 1 s window, or over the reports so far
+        before the first window has closed (0 with fewer than two)."""
+        if self.reports_per_s or self.window_t0 is None or self.last_report_t is None:
+            return self.reports_per_s
+        span = self.last_report_t - self.window_t0
+        return (self.window_reports - 1) / span if span > 0 else 0.0
+
 
 class ControllerLink:
     """Drives one controller: feeds its reports to a session and its samples to the buffer.

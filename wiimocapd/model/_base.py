@@ -181,7 +181,7 @@ def require_arrays(
     return out
 
 
-def dims_consistent(owner: str, **dims: tuple[int, int]) -> None:
+def dims_consistent(owner: str, **dims: tuple[object, object]) -> None:
     """Raise ModelError when two persisted arrays disagree on a shared dimension."""
     for name, (a, b) in dims.items():
         if a != b:

@@ -117,10 +117,10 @@ def _strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
         aw, ay = (w / n, -y / n) if n > 1e-12 else (1.0, 0.0)
         return np.array([[aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x]])
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    n = np.sqrt(w * w + y * y)
-    ok = n > 1e-12
-    aw = np.where(ok, w / np.where(ok, n, 1.0), 1.0)
-    ay = np.where(ok, -y / np.where(ok, n, 1.0), 0.0)
+    norm = np.sqrt(w * w + y * y)
+    ok = norm > 1e-12
+    aw = np.where(ok, w / np.where(ok, norm, 1.0), 1.0)
+    ay = np.where(ok, -y / np.where(ok, norm, 1.0), 0.0)
     return np.stack([aw * w - ay * y, aw * x + ay * z, np.zeros_like(w), aw * z - ay * x], axis=1)
 
 

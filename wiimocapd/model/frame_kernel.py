@@ -58,6 +58,20 @@ def _nonzero(x: Any, into: Any) -> int:  # pragma: no cover
 
 
 @_compiled
+def _accumulate(acc: Any, x: Any, W: Any, scale: Any, nzi: Any) -> None:  # pragma: no cover
+    """``acc += x @ (W * scale[:, None])`` for the (len(x), len(acc)) int16 block ``W``
+    (row-major, flat), reading only the rows of nonzero ``x``."""
+    H = acc.shape[0]
+    nz = _nonzero(x, nzi)
+    for k in range(nz):
+        i = nzi[k]
+        xi = x[i] * scale[i]
+        wr = W[i * H:(i + 1) * H]
+        for j in range(H):
+            acc[j] += xi * np.float32(wr[j])
+
+
+@_compiled
 def run(prog: Any, q: Any, scale: Any, bias: Any, index: Any, act: Any,
         out: Any) -> None:  # pragma: no cover
     """Execute ``prog`` (see the module docstring); compiled, so not seen by coverage."""
@@ -80,13 +94,7 @@ def run(prog: Any, q: Any, scale: Any, bias: Any, index: Any, act: Any,
                 Wu = q[w + u * a * H:w + (u + 1) * a * H]
                 su = scale[s + u * a:s + (u + 1) * a]
                 acc[:] = bias[b + u * H:b + (u + 1) * H]
-                nz = _nonzero(xin, nzi)
-                for k in range(nz):
-                    i = nzi[k]
-                    xi = xin[i] * su[i]
-                    wr = Wu[i * H:(i + 1) * H]
-                    for j in range(H):
-                        acc[j] += xi * np.float32(wr[j])
+                _accumulate(acc, xin, Wu, su, nzi)
                 yo = act[y + u * ys:y + u * ys + H]
                 for j in range(H):
                     yo[j] = acc[j] if acc[j] > 0.0 else 0.0
@@ -94,12 +102,6 @@ def run(prog: Any, q: Any, scale: Any, bias: Any, index: Any, act: Any,
             a, C, w, s, x, cols = prog[r, 1], prog[r, 2], prog[r, 3], prog[r, 4], prog[r, 5], prog[r, 6]
             acc = np.zeros(C, dtype=np.float32)
             xin, Wm, su, idx = act[x:x + a], q[w:w + a * C], scale[s:s + a], index[cols:cols + C]
-            nz = _nonzero(xin, nzi)
-            for k in range(nz):
-                i = nzi[k]
-                xi = xin[i] * su[i]
-                wr = Wm[i * C:(i + 1) * C]
-                for c in range(C):
-                    acc[c] += xi * np.float32(wr[c])
+            _accumulate(acc, xin, Wm, su, nzi)
             for c in range(C):
                 out[idx[c]] += acc[c]

@@ -209,20 +209,21 @@ class _KNNTable:
 
     def __init__(self, X: NDArray[np.float64], Y: NDArray[np.float64], k: int) -> None:
         self.X, self.Y, self.k = X, Y, min(int(k), len(X))
-        self._trees: dict[Any, tuple[cKDTree, NDArray[np.float64]]] = {}
+        self._trees: dict[Any, tuple[cKDTree, NDArray[np.intp], NDArray[np.float64]]] = {}
 
-    def tree(self, key: Any, weights: NDArray[np.float64]) -> tuple[cKDTree, NDArray[np.float64]]:
+    def tree(self, key: Any, weights: NDArray[np.float64]
+             ) -> tuple[cKDTree, NDArray[np.intp], NDArray[np.float64]]:
         t = self._trees.get(key)
         if t is None:
             cols = np.nonzero(weights > 0)[0]
             w = weights[cols]
-            t = (cKDTree(self.X[:, cols] * w), cols, w)  # type: ignore[assignment]
-            self._trees[key] = t  # type: ignore[assignment]
+            t = (cKDTree(self.X[:, cols] * w), cols, w)
+            self._trees[key] = t
         return t
 
     def query(self, Z: NDArray[np.float64], key: Any, weights: NDArray[np.float64],
               Y: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-        tree, cols, w = self.tree(key, weights)  # type: ignore[misc]
+        tree, cols, w = self.tree(key, weights)
         dist, idx = tree.query(Z[:, cols] * w, k=self.k)
         dist = np.asarray(dist).reshape(len(Z), self.k)
         idx = np.asarray(idx).reshape(len(Z), self.k)
@@ -546,6 +547,11 @@ def _fixed16(W: NDArray[np.float64]) -> tuple[NDArray[np.int16], NDArray[np.floa
     return np.rint(W / sc[:, None].astype(np.float64)).astype(np.int16), sc
 
 
+_Unit = tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
+              NDArray[np.intp], NDArray[np.intp] | None]
+"""One :class:`_NetBank` unit: layer weights, layer biases, output columns, input columns."""
+
+
 class _NetBank:
     """Several ReLU MLPs of equal depth evaluated as one network, for the per-frame step.
 
@@ -847,16 +853,16 @@ class LimbNet(PoseMethod):
         self._fold()
         return self
 
-    def _units(self, col_factor: NDArray[np.float64]) -> tuple[
-            NDArray[np.float64], list[tuple[list[NDArray[np.float64]],
-                                            list[NDArray[np.float64]], NDArray[np.intp]]]]:
+    def _units(self, col_factor: NDArray[np.float64]) -> tuple[NDArray[np.float64], list[_Unit]]:
         """The ensemble as bank units: output de-standardised, averaged over the networks and
         scaled per column by ``col_factor``; returns (constant output, units)."""
         k = len(self.nets_)
         sc = self.y_std_ * col_factor / k
         cols = np.arange(len(self.y_mean_), dtype=np.intp)
-        units = [([*n.Ws[:-1], n.Ws[-1] * sc], [*n.bs[:-1], n.bs[-1] * sc], cols, None)
-                 for n in self.nets_]
+        units: list[_Unit] = [
+            ([*n.Ws[:-1], n.Ws[-1] * sc], [*n.bs[:-1], n.bs[-1] * sc], cols, None)
+            for n in self.nets_
+        ]
         return self.y_mean_ * col_factor, units
 
     def _fold(self) -> None:

@@ -287,7 +287,7 @@ def _controller_row(c: ControllerStatus | Mapping[str, Any], i: int) -> dict[str
         battery = d.get("battery")
         serial = d["serial"]
         extension = d.get("extension")
-        row = {
+        row: dict[str, Any] = {
             "slot": _int(d["slot"], f"{w}.slot"),
             "serial": None if serial is None else _str(serial, f"{w}.serial"),
             "segments": [_str(s, f"{w}.segments") for s in _list(d["segments"], f"{w}.segments")],

@@ -104,7 +104,7 @@ class SensorLayout:
     def from_json(cls, data: dict[str, object]) -> SensorLayout:
         try:
             sensors = tuple(SensorSpec(**{**s, "face": tuple(s["face"])})  # type: ignore[arg-type]
-                            for s in data["sensors"])  # type: ignore[union-attr]
+                            for s in data["sensors"])  # type: ignore[attr-defined]
             return cls(str(data["name"]), sensors)
         except (KeyError, TypeError) as err:
             raise errors.ModelError(f"bad sensor layout: {err}") from err

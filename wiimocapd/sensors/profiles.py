@@ -10,6 +10,7 @@ own calibration to 10-bit counts exactly as the hardware does.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -123,4 +124,5 @@ def corrupt(f_true_g: NDArray[np.float64], errs: SensorErrors, noise_sd_g: float
 
 def with_overrides(profile: ErrorProfile, **changes: float) -> ErrorProfile:
     """A copy of ``profile`` with some parameters changed."""
-    return replace(profile, **changes)
+    overrides: dict[str, Any] = dict(changes)  # keys are field names only known at runtime
+    return replace(profile, **overrides)

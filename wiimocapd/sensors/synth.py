@@ -69,7 +69,7 @@ def _accel_sources(f_grid: NDArray[np.float64], t0_grid: float, layout: SensorLa
                    offset_s: float) -> list[AccelSource]:
     """One acceleration source per controller slot: (remote, nunchuk) in g at device time t."""
     n_grid = f_grid.shape[0]
-    sources = []
+    sources: list[AccelSource] = []
     for slot in layout.slots():
         ir, inn = layout.slot_sensors(slot)
 

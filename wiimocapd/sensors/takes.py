@@ -8,6 +8,7 @@ database, model, evaluation) works on :class:`Take`.
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def units_to_metres(skeleton: Skeleton) -> float:
     return 0.85 / leg if leg > 0 else 0.01
 
 
-def file_sha256(path: str | Path) -> str:
+def file_sha256(path: str | os.PathLike[str]) -> str:
     """Hex SHA-256 of a file, recorded in databases and models for provenance."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -78,7 +79,7 @@ class Take:
 
     @property
     def times(self) -> NDArray[np.float64]:
-        return np.arange(self.n_frames) * self.pose.frame_time_s
+        return np.arange(self.n_frames, dtype=np.float64) * self.pose.frame_time_s
 
     def global_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Joint positions (m) and orientations from forward kinematics."""
@@ -89,7 +90,8 @@ class Take:
         return replace(self, pose=pose, name=self.name + suffix)
 
 
-def load_take(path: str | Path, rate_hz: float = RATE_HZ, jointset: JointSet = JOINTS_18) -> Take:
+def load_take(path: str | os.PathLike[str], rate_hz: float = RATE_HZ,
+              jointset: JointSet = JOINTS_18) -> Take:
     """Read a BVH clip of any common skeleton as a 60 Hz take in the joint set."""
     path = Path(path)
     motion = load_motion(path)

@@ -51,7 +51,7 @@ class Skeleton:
     """Parent index per joint, -1 for the root (joint 0); every parent comes before its children."""
     offsets: NDArray[np.float64]
     """Shape (n_joints, 3): translation from the parent joint in the parent's frame (clip units)."""
-    rest_rotations: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    rest_rotations: NDArray[np.float64] = field(default=None)  # type: ignore[arg-type]
     """Shape (n_joints, 4): local rotations of the rest pose (identity for BVH)."""
     end_sites: tuple[NDArray[np.float64] | None, ...] = ()
     """Per joint the End Site offset (3,) or None; empty means none anywhere."""
@@ -335,13 +335,14 @@ def motion_to_clip(
         if has_pos[j]:
             channels = ["Xposition", "Yposition", "Zposition"] + channels
             block.insert(0, trans[:, j])
+        end_site = sk.end_sites[j]
         joints.append(
             BVHJoint(
                 name=sk.names[j],
                 parent=sk.parents[j],
                 offset=sk.offsets[j].copy(),
                 channels=channels,
-                end_site=None if sk.end_sites[j] is None else sk.end_sites[j].copy(),
+                end_site=None if end_site is None else end_site.copy(),
             )
         )
         cols.extend(block)

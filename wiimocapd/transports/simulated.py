@@ -130,7 +130,9 @@ def _decode_points(block: bytes) -> tuple[tuple[int, int, int], tuple[int, int, 
     return points[0], points[1]
 
 
-def _sensor_calibration(eeprom: bytes) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+def _sensor_calibration(
+    eeprom: bytes | bytearray,
+) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
     """What the physical accelerometer really does: the first valid EEPROM block, as Nintendo's
     library picks it (PROTOCOL §1.6); so a corrupted primary block still leaves a true backup."""
     for off in (0x16, 0x20):
