@@ -44,6 +44,19 @@ def predict_times(model, X: np.ndarray) -> np.ndarray:
     return 1000.0 * np.asarray(out[50:])
 
 
+def host_speed_s() -> float:
+    """Seconds for a fixed pure-Python loop (10 M additions), best of 3: the yardstick printed
+    beside the figures, since this host's cores are a VM's and their speed varies by day."""
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        s = 0
+        for i in range(10_000_000):
+            s += i
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def replicate(db: Database, factor: int, rng: np.random.Generator) -> Database:
     """The database repeated ``factor`` times, sensors perturbed by 0.02 g white noise."""
     if factor == 1:
@@ -68,6 +81,8 @@ def main() -> int:
                     help="skip training the default configuration (mirror + tempo clips)")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
+    print(f"host speed: 10 M pure-Python additions in {host_speed_s():.2f} s (best of 3; "
+          "compare runs by it)")
     if a.database:
         db = Database.load(a.database)
         print(f"database: {a.database} (prebuilt, {db.n_frames} frames, {len(db.clips)} clips)")
