@@ -129,6 +129,8 @@ def test_status_of_a_looped_replay_restarts_with_each_pass() -> None:
                 next_t += 0.5
             if len(links_seen) > 2 * len(config.controllers.slots) and frame.t > next_t - 0.2:
                 break  # a third pass has begun
+            if frame.t > 60.0:  # the replay loops forever: fail below rather than hang
+                break
     assert len(links_seen) > 2 * len(config.controllers.slots)
     assert rows and all(r.reports_per_s > 50 for r in rows), [r.reports_per_s for r in rows]
     assert all(r.dropped < 0.2 * 100 * 10 for r in rows), [r.dropped for r in rows]

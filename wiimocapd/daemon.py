@@ -45,7 +45,6 @@ from .capture.snapshot import SensorFrame, SnapshotBuffer
 from .config import Config, SlotConfig, SmoothingConfig, load_config
 from .errors import ModelError, WiimocapError
 from .logs import configure_logging
-from .model.pose_models import frame_kernel
 from .publish import wire
 from .publish.publisher import (
     SkeletonBeacon,
@@ -635,7 +634,7 @@ class Daemon:
                      joints=len(self.fitted.skeleton["joints"]),
                      rate_hz=self.config.capture.rate_hz, sensors=list(self.names),
                      smoothing=self.config.smoothing.filter)
-            _kernel, why = frame_kernel()
+            why = getattr(self.fitted.model, "frame_kernel_missing", "")
             if why:
                 log.warning("frame_kernel_unavailable", reason=why,
                             effect="neural models run through numpy, ~1.7x slower per frame")

@@ -8,6 +8,7 @@ import pytest
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
+from wiimocapd.model import pose_models
 from wiimocapd.model.pose_models import _MLP, _fixed16, _NetBank, _sensor_augment
 
 
@@ -43,6 +44,8 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
         Xu = X if src is None else X[:, src]
         want[:, cols] += _forward(Ws, bs, Xu.astype(np.float64))
     bank = _NetBank(n_in, np.full(n_out, 0.5), units)
+    # numba is a dependency: here the one-frame checks below run the compiled kernel
+    assert bank.kernel_why == "" and bank.live_nbytes > 0, bank.kernel_why
     assert len(bank.stacks) == 2  # the wide ones, the narrow ones
     # only real weights: no zero blocks in the hidden layers
     assert sum(w.size for st in bank.stacks for w in st[4]) == 2 * 16 * 16 + 3 * 8 * 8
@@ -82,6 +85,9 @@ def test_fixed16_weights_are_within_half_a_step_of_each_row():
     row_max = np.abs(W).max(axis=1, keepdims=True)
     assert (err <= row_max / 65534 * (1 + 1e-6)).all()
     assert (q[5] == 0).all()
+    # rows so small that their float32 scale would be subnormal count as zeros, never wrap
+    q, sc = _fixed16(np.array([[1e-40, -2e-40, 3e-41], [1.0, -1.0, 0.5]]))
+    assert (q[0] == 0).all() and q[1].tolist() == [32767, -32767, 16384]
 
 
 def test_bank_refuses_networks_of_different_depth():
@@ -91,6 +97,30 @@ def test_bank_refuses_networks_of_different_depth():
         _NetBank(4, np.zeros(2), [(*a, np.arange(2), None), (*b, np.arange(2), None)])
     with pytest.raises(ModelError, match="input columns"):
         _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.arange(3))])
+    with pytest.raises(ModelError, match="outside the row"):
+        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, 4]))])
+    with pytest.raises(ModelError, match="outside the row"):
+        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, -1]))])
+
+
+def test_a_kernel_that_fails_to_compile_falls_back_to_numpy(monkeypatch):
+    """Any failure building or compiling the program (another numba, a damaged cache) leaves
+    the bank on the numpy path with the reason, instead of failing the model's load."""
+    class Broken:
+        GATHER, DENSE, OUTPUT, ROW = 0, 1, 2, 11
+
+        @staticmethod
+        def run(*args):
+            raise TypeError("no matching definition")
+
+    monkeypatch.setattr(pose_models, "frame_kernel", lambda: (Broken, ""))
+    rng = np.random.default_rng(4)
+    Ws, bs = _net(rng, [6, 8, 3])
+    bank = _NetBank(6, np.zeros(3), [(Ws, bs, np.arange(3), None)])
+    assert "TypeError" in bank.kernel_why and bank.live_nbytes == 0
+    x = rng.normal(0, 1, 6).astype(np.float32)
+    np.testing.assert_allclose(bank.one(x), _forward(Ws, bs, x[None].astype(np.float64))[0],
+                               atol=2e-5)
 
 
 def test_joint_loss_fits_the_conditional_median_not_the_mean():
@@ -178,8 +208,10 @@ rng = np.random.default_rng(0)
 Ws = [rng.normal(0, 0.3, (6, 8)), rng.normal(0, 0.3, (8, 3))]
 bs = [rng.normal(0, 0.1, 8), rng.normal(0, 0.1, 3)]
 bank = _NetBank(6, np.zeros(3), [(Ws, bs, np.arange(3), None)])
+assert bank.kernel_why == why and bank.live_nbytes == 0
 x = rng.normal(0, 1, 6).astype(np.float32)
-np.testing.assert_allclose(bank.one(x), bank(x[None])[0], atol=1e-6)
+want = np.maximum(x @ Ws[0] + bs[0], 0) @ Ws[1] + bs[1]
+np.testing.assert_allclose(bank.one(x), want, atol=1e-3)
 print("fell back")
 """
 

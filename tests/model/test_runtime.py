@@ -279,3 +279,13 @@ def test_negative_cutoffs_in_old_files_still_mean_no_smoothing(db, tmp_path):
     X = db.sensors_g[db.clip_frames(0)]
     for smooth in ("offline", "causal"):
         np.testing.assert_array_equal(old.predict(X, smooth=smooth), m.predict(X, smooth="none"))
+
+
+def test_frame_kernel_missing_says_why_only_for_models_with_networks(model, monkeypatch):
+    """What the daemon logs as frame_kernel_unavailable: "" while the neural models' step is
+    compiled and for methods without networks; the bank's reason otherwise."""
+    assert model.frame_kernel_missing == ""
+    bank = getattr(model._method, "_bank", None)
+    if bank is not None:
+        monkeypatch.setattr(bank, "kernel_why", "PermissionError: no executable memory")
+        assert "executable memory" in model.frame_kernel_missing

@@ -6,7 +6,7 @@ and each call reads its whole weight matrix, 2.7 MB per frame for the default in
 than a core's L2, so the step is bound by streaming weights from L3. This kernel (numba,
 compiled on first use) is one call that walks a small program of the bank's layers, reads
 16-bit weights (half the bytes) and skips the weight rows of inputs that are zero: after a ReLU
-about half of every hidden layer is, so a frame reads ~0.8 MB. The GIL is released while it
+about half of every hidden layer is, so a frame reads 0.7-0.8 MB. The GIL is released while it
 runs, so the controller reader threads are not held up.
 
 `_NetBank` builds the program (int64 rows, one per operation) and the flat arrays it points

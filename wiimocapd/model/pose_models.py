@@ -542,9 +542,11 @@ def _fixed16(W: NDArray[np.float64]) -> tuple[NDArray[np.int16], NDArray[np.floa
     """``W`` (a, b) as int16 with one float32 scale per row: ``W ~ q * scale[:, None]``, each
     row's largest weight at ±32767, so a weight is off by at most 1/65534 of its row's largest
     (the outputs by ~1e-5 of their range: 0.002° of joint angle)."""
-    sc = (np.abs(W).max(axis=1) / 32767.0).astype(np.float32)
-    sc[sc == 0] = 1.0
-    return np.rint(W / sc[:, None].astype(np.float64)).astype(np.int16), sc
+    top = np.abs(W).max(axis=1) if W.shape[1] else np.zeros(len(W))
+    sc = (top / 32767.0).astype(np.float32)
+    sc[~(sc >= np.finfo(np.float32).tiny)] = 1.0  # zero (or subnormal-scale) rows: all q = 0
+    q = np.clip(np.rint(W / sc[:, None].astype(np.float64)), -32767, 32767)
+    return q.astype(np.int16), sc
 
 
 _Unit = tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
@@ -560,10 +562,10 @@ class _NetBank:
     the whole row). Units with the same layer widths and the same number of inputs form a
     *stack*, evaluated as one batched matmul per layer: the default's 3 global networks are one
     stack, its 8 limb networks (each on its own 74 columns, gathered with one ``take``) another.
-    A frame is then ~20 numpy calls whatever the ensemble (a per-network evaluation took ~30,
-    and on one frame numpy's per-call overhead is much of the time) and only real weights are
-    read: the step is bound by streaming the weights from cache, so every zero multiplied costs.
-    The last hidden layers of all stacks meet in one GEMV into the summed output.
+    A batch is then ~20 numpy calls whatever the ensemble, and only real weights are read. The
+    last hidden layers of all stacks meet in one GEMM into the summed output. One frame
+    (:meth:`one`) runs the same layers as a `frame_kernel` program in one compiled call, or
+    through the batch path where the kernel is unavailable (``kernel_why`` says why).
     """
 
     def __init__(self, n_in: int, const: NDArray[np.float64],
@@ -582,6 +584,8 @@ class _NetBank:
             n_src = -1 if src is None else len(src)
             if Ws[0].shape[0] != (n_in if src is None else n_src):
                 raise ModelError("a network's first layer does not fit its input columns")
+            if src is not None and len(src) and not (0 <= src.min() and src.max() < n_in):
+                raise ModelError("a network reads input columns outside the row")
             groups.setdefault((n_src, *(W.shape[1] for W in Ws[:-1])), []).append(u)
         self.stacks: list[tuple[NDArray[np.intp] | None, int, NDArray[np.float32],
                                 NDArray[np.float32], list[NDArray[np.float32]],
@@ -615,10 +619,14 @@ class _NetBank:
         self.Wo, self.bo = Wo.astype(f32), bo
         self._n_in = n_in
         self.live_nbytes = 0
-        self._kernel, _why = frame_kernel()
+        self._kernel, self.kernel_why = frame_kernel()
         if self._kernel is not None:
-            self._program(n_in, units, fixed, list(groups.values()))
-            self.one(np.zeros(n_in, f32))  # compile now (or load the cache), not on a live frame
+            try:
+                self._program(n_in, units, fixed, list(groups.values()))
+                self.one(np.zeros(n_in, f32))  # compile now (or load the cache), not live
+            except Exception as e:  # numba that cannot compile it (version, damaged cache)
+                self._kernel, self.live_nbytes = None, 0
+                self.kernel_why = f"compiling the kernel failed: {type(e).__name__}: {e}"
 
     def _program(self, n_in: int, units: list[tuple[list[NDArray[np.float64]], Any,
                                                      NDArray[np.intp], Any]],
@@ -675,13 +683,15 @@ class _NetBank:
         self._bias = np.concatenate(b_parts) if b_parts else np.zeros(0, np.float32)
         self._index = np.concatenate(i_parts) if i_parts else np.zeros(0, np.int64)
         self._n_act = top
-        #: bytes of weights the one-frame kernel can read (int16 weights, float32 row scales)
+        #: bytes the one-frame kernel can read: int16 weights, float32 row scales and biases
         self.live_nbytes = self._q.nbytes + self._scale.nbytes + self._bias.nbytes
 
     def one(self, x: NDArray[Any]) -> NDArray[np.float64]:
-        """One input row (n_in,) -> the output (n_out,): the same as ``self(x[None])[0]`` up
-        to float32 rounding, in one compiled call that skips the weights of zero inputs
-        (`frame_kernel`), or through numpy where the kernel is unavailable."""
+        """One finite input row (n_in,) -> the output (n_out,): the same as
+        ``self(x[None])[0]`` up to float32 rounding, in one compiled call that skips the weights
+        of zero inputs (`frame_kernel`), or through numpy where the kernel is unavailable. The
+        kernel assumes finite inputs (``fastmath``; callers pass standardised windows with
+        missing sensors at 0)."""
         if self._kernel is None:
             return self(np.asarray(x, dtype=np.float32)[None])[0]
         act = np.empty(self._n_act, dtype=np.float32)
@@ -866,7 +876,7 @@ class LimbNet(PoseMethod):
         return self.y_mean_ * col_factor, units
 
     def _fold(self) -> None:
-        """Build the inference bank (float32, the stored precision of the weights)."""
+        """Build the inference bank (`_NetBank`: 16-bit weights, one scale per row)."""
         const, units = self._units(np.ones(len(self.y_mean_)))
         self._bank = _NetBank(units[0][0][0].shape[0], const, units)
 
