@@ -568,9 +568,7 @@ class _NetBank:
     through the batch path where the kernel is unavailable (``kernel_why`` says why).
     """
 
-    def __init__(self, n_in: int, const: NDArray[np.float64],
-                 units: list[tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
-                                   NDArray[np.intp], NDArray[np.intp] | None]]) -> None:
+    def __init__(self, n_in: int, const: NDArray[np.float64], units: list[_Unit]) -> None:
         if len({len(Ws) for Ws, _, _, _ in units}) != 1:
             raise ModelError("networks of one model must have the same number of layers")
         f32 = np.float32
@@ -628,8 +626,7 @@ class _NetBank:
                 self._kernel, self.live_nbytes = None, 0
                 self.kernel_why = f"compiling the kernel failed: {type(e).__name__}: {e}"
 
-    def _program(self, n_in: int, units: list[tuple[list[NDArray[np.float64]], Any,
-                                                     NDArray[np.intp], Any]],
+    def _program(self, n_in: int, units: list[_Unit],
                  fixed: list[list[tuple[NDArray[np.int16], NDArray[np.float32]]]],
                  members: list[list[int]]) -> None:
         """The bank as a `frame_kernel` program: the same stacks, one DENSE row per layer
