@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT))
 
 from wiimocapd.database import Database, build_from_bvh  # noqa: E402
 from wiimocapd.model.pose_models import frame_kernel  # noqa: E402
-from wiimocapd.model.runtime import train_model  # noqa: E402
+from wiimocapd.model.runtime import PoseModel, train_model  # noqa: E402
 
 
 def step_times(model, X: np.ndarray, repeat: int = 1) -> np.ndarray:
@@ -139,8 +139,8 @@ def main() -> int:
     print("\nper-frame streaming step vs database size (training data replicated with 0.02 g "
           "noise;\nxie2008 clusters every 4*factor-th frame so gmcluster sees the same ~5.8k "
           "frames;\nlimbnet trains epochs/factor so the number of gradient steps is the same)\n")
-    print("| method | factor | frames | train s | step p50 ms | step p99 ms |")
-    print("|---|---|---|---|---|---|")
+    print("| method | factor | frames | train s | step p50 ms | step p99 ms | size |")
+    print("|---|---|---|---|---|---|---|")
     for m in a.scale_methods.split(","):
         for f in (int(v) for v in a.factors.split(",")):
             big = replicate(db, f, rng)
@@ -154,8 +154,23 @@ def main() -> int:
             tt = time.monotonic() - t
             st = step_times(model, Xq)
             print(f"| {m} | {f}x | {big.n_frames} | {tt:.1f}{' (above)' if f == 1 else ''} | "
-                  f"{np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} |", flush=True)
+                  f"{np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} | "
+                  f"{model_size(model)} |", flush=True)
     return 0
+
+
+def model_size(model: PoseModel) -> str:
+    """What a frame's cost depends on: xie2008's clusters and RBF centres (capped at
+    ``max_centres`` per cluster), the networks' weights."""
+    est = model._method
+    if hasattr(est, "rbfs_"):
+        n = np.array([len(r.centres_) for r in est.rbfs_ if r is not None])
+        return (f"{est.n_clusters} clusters, RBF centres mean {n.mean():.0f} / max {n.max()} "
+                f"(cap {est.params['max_centres']})")
+    if hasattr(est, "nets_"):
+        nets = [*est.nets_, *getattr(est, "limb_nets_", [])]
+        return f"{len(nets)} networks, {sum(w.size for n in nets for w in n.Ws):,} weights"
+    return "-"
 
 
 if __name__ == "__main__":

@@ -51,11 +51,23 @@ def main() -> int:
     ap.add_argument("--tune-alpha", action="store_true",
                     help="limbheads: also choose each limb joint's blend weight (alpha_per_joint, "
                          "left and right tied) on the folds, and print it with its CV score")
+    ap.add_argument("--tune-prior", action="store_true",
+                    help="limbheads: also choose each joint's pull towards the training mean "
+                         "pose (prior_per_joint, left and right tied; with the model's own "
+                         "alpha), and print it with its CV score")
+    ap.add_argument("--folds", default="1,2,3", metavar="K[,K...]",
+                    help="score these folds only (1-3; a quick first look at a change)")
     ap.add_argument("--live", action="store_true",
                     help="also score the causal (live) filter at several cutoffs: angle error, "
                          "jitter and lag (choosing causal_cutoff_hz)")
     a = ap.parse_args()
     seeds = [int(v) for v in str(a.seed).split(",")]
+    try:
+        only = sorted({int(v) - 1 for v in str(a.folds).split(",")})
+    except ValueError:
+        ap.error(f"--folds: expected fold numbers 1-3, got {a.folds!r}")
+    if not only or only[0] < 0 or only[-1] > 2:
+        ap.error(f"--folds: expected fold numbers 1-3, got {a.folds!r}")
     params: dict[str, object] = {}
     for item in a.param:
         k, _, v = item.partition("=")
@@ -79,12 +91,15 @@ def main() -> int:
     extra += [database(f"speed{v}", speed=float(v)) for v in a.speeds.split(",") if v]
     order = np.random.default_rng(0).permutation(len(db.clips))
     folds = [sorted(order[i::3].tolist()) for i in range(3)]
-    errs = np.zeros((len(seeds), 3))
+    errs = np.full((len(seeds), 3), np.nan)
     grids: list[np.ndarray] = []
+    prior_grids: list[np.ndarray] = []
     lives: list[np.ndarray] = []
     live_own: list[float] = []
     for si, seed in enumerate(seeds):
         for k, held in enumerate(folds):
+            if k not in only:
+                continue
             t = time.monotonic()
             rest = [i for i in range(len(db.clips)) if i not in held]
             name = f"fold{k}.npz" if len(seeds) == 1 else f"fold{k}_seed{seed}.npz"
@@ -107,19 +122,26 @@ def main() -> int:
                   f"({time.monotonic() - t:.0f} s)", flush=True)
             if a.tune_alpha:
                 grids.append(alpha_grid(model, test))
+            if a.tune_prior:
+                prior_grids.append(prior_grid(model, test))
             if a.live:
                 lives.append(live_grid(model, test))
                 live_own.append(model.causal_cutoff_hz)
     print(f"{a.method} {params} mirror={a.mirror} speeds={a.speeds or '-'} "
           f"sessions={a.sessions} seed={a.seed}: "
-          f"folds {' '.join(f'{e:.2f}' for e in errs.mean(axis=0))}, mean {errs.mean():.3f} deg"
-          + (f" (per seed {' '.join(f'{e:.3f}' for e in errs.mean(axis=1))})"
+          f"folds {' '.join(f'{e:.2f}' for e in errs.mean(axis=0)[only])}"
+          f"{'' if len(only) == 3 else ' (' + a.folds + ' only)'}, "
+          f"mean {np.nanmean(errs):.3f} deg"
+          + (f" (per seed {' '.join(f'{e:.3f}' for e in np.nanmean(errs, axis=1))})"
              if len(seeds) > 1 else ""))
     if a.live:
         report_live(np.array(lives), live_own[0])
     if a.tune_alpha:
-        report_alpha(np.array(grids), list(db.skeleton.names),
-                     {n for _own, joints in LimbHeads.LIMBS for n in joints})
+        report_grid(np.array(grids), list(db.skeleton.names),
+                    {n for _own, joints in LimbHeads.LIMBS for n in joints}, "alpha_per_joint")
+    if a.tune_prior:
+        report_grid(np.array(prior_grids), list(db.skeleton.names), set(db.skeleton.names),
+                    "prior_per_joint")
     return 0
 
 
@@ -192,13 +214,33 @@ def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
         for g, lm, gt in zip(*outs, gts)]).mean(axis=0) for w in ALPHAS])
 
 
-def report_alpha(grids: np.ndarray, names: list[str], limb_joints: set[str]) -> None:
+def prior_grid(model: PoseModel, test: Database) -> np.ndarray:
+    """Mean error per joint (len(ALPHAS), n_joints) on the fold's clips for each weight of the
+    training mean pose (``(1 - w) * model + w * mean``, the model's other parameters as
+    trained). Linear before the low-pass, whose output for a constant is that constant: one
+    prediction per clip serves the whole grid."""
+    est = model._method
+    saved = dict(est.params)
+    est.params["prior_per_joint"] = {}
+    est._fold()
+    outs = [model._smooth(v, "offline") for v in clip_raws(model, test)]
+    est.params.clear()
+    est.params.update(saved)
+    est._fold()
+    gts = clip_truths(test)
+    mean = est.y_mean_
+    return np.array([np.concatenate([
+        angle_errors_deg(F.decode_poses((1 - w) * o + w * mean, model.reference), gt)
+        for o, gt in zip(outs, gts)]).mean(axis=0) for w in ALPHAS])
+
+
+def report_grid(grids: np.ndarray, names: list[str], tuned: set[str], param: str) -> None:
     """The per-joint-type weight minimising the mean over the fold models (folds, or folds ×
     seeds), and the CV score it gives."""
     mean = grids.mean(axis=0)  # folds weighted equally, as the CV score
     curves: dict[str, np.ndarray] = {}  # joint -> error curve of its type (left and right tied)
     for j, n in enumerate(names):
-        if n in limb_joints:  # the others do not depend on alpha
+        if n in tuned:  # the others do not depend on the weight
             pair = [names.index(m) for m in (n[:-2] + "_L", n[:-2] + "_R") if m in names] \
                 if n.endswith(("_L", "_R")) else [j]
             curves[n] = mean[:, pair].mean(axis=1)
@@ -206,13 +248,13 @@ def report_alpha(grids: np.ndarray, names: list[str], limb_joints: set[str]) -> 
     per_joint = {n: float(ALPHAS[c]) for n, c in chosen.items()}
     idx = [chosen.get(n, 0) for n in names]
     folds = [float(np.mean([g[i, j] for j, i in enumerate(idx)])) for g in grids]
-    print("  joint       error at alpha = " + " ".join(f"{v:5.2f}" for v in ALPHAS))
+    print("  joint       error at weight = " + " ".join(f"{v:5.2f}" for v in ALPHAS))
     for n, c in curves.items():
         if not n.endswith("_R"):
-            print(f"  {n.removesuffix('_L'):10s}" + " " * 19 + " ".join(f"{v:5.2f}" for v in c)
+            print(f"  {n.removesuffix('_L'):10s}" + " " * 20 + " ".join(f"{v:5.2f}" for v in c)
                   + f"  -> {ALPHAS[chosen[n]]}")
-    print(f"alpha per joint: folds {' '.join(f'{e:.2f}' for e in folds)}, mean "
-          f"{np.mean(folds):.3f} deg\n  --param 'alpha_per_joint={json.dumps(per_joint)}'")
+    print(f"{param}: folds {' '.join(f'{e:.2f}' for e in folds)}, mean "
+          f"{np.mean(folds):.3f} deg\n  --param '{param}={json.dumps(per_joint)}'")
 
 
 if __name__ == "__main__":

@@ -234,6 +234,52 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
                         limb_hidden=[8], alpha_per_joint=bad)
 
 
+def test_limbheads_prior_per_joint_pulls_each_joint_towards_the_mean_pose(db, tmp_path):
+    """A joint's prior_per_joint weight w gives (1 - w) * networks + w * training mean in the
+    pose vector (before the low-pass): 1 is the mean pose, 0 the networks; the other joints
+    are untouched; old files (no entry) have no pull; bad entries are refused."""
+    m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=2, hidden=[16],
+                    limb_hidden=[8], prior_per_joint={})
+    X = db.sensors_g[db.clip_frames(2)]
+    names = list(m._method.params["joint_names"])
+    mean = m._method.y_mean_
+
+    def raw(per_joint):
+        m._method.params["prior_per_joint"] = per_joint
+        m._method._fold()
+        return m._raw(*m._check_inputs(X, None))[0]
+
+    base = raw({})
+    pulled = raw({"Hips": 1.0, "Neck": 0.5, "Hand_L": 0.0})
+    hips, neck = [np.arange(4 * names.index(n), 4 * names.index(n) + 4) for n in ("Hips", "Neck")]
+    tol = 1e-5  # the bank's 16-bit weights are quantised per row after the weighting
+    np.testing.assert_allclose(pulled[:, hips], np.broadcast_to(mean[hips], (len(X), 4)),
+                               atol=tol)
+    np.testing.assert_allclose(pulled[:, neck], 0.5 * base[:, neck] + 0.5 * mean[neck],
+                               atol=tol)
+    rest = np.setdiff1d(np.arange(base.shape[1]), np.r_[hips, neck])
+    np.testing.assert_allclose(pulled[:, rest], base[:, rest], atol=tol)
+    assert np.abs(base[:, neck] - mean[neck]).max() > 1e-3  # the pull really moves it
+    # the live step's compiled kernel computes the same pulled bank (a joint at weight 1 has
+    # all-zero output weights)
+    bank = m._method._bank
+    assert bank.kernel_why == "", bank.kernel_why
+    rows = np.random.default_rng(0).normal(0, 1, (4, m._method.nets_[0].Ws[0].shape[0]))
+    rows = np.maximum(rows, 0.0).astype(np.float32)
+    for row, want in zip(rows, bank(rows)):
+        np.testing.assert_allclose(bank.one(row), want, atol=1e-5)
+    m.save(tmp_path / "new.npz")
+    np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
+                                  m.predict(X))
+    old = _as_old_file(m, tmp_path, "params", "prior_per_joint")
+    assert old._method.params["prior_per_joint"] == {}
+    np.testing.assert_allclose(old._raw(*old._check_inputs(X, None))[0], base, atol=tol)
+    for bad, msg in [({"Elbow": 0.5}, "no joint"), ({"Hips": -0.1}, "within")]:
+        with pytest.raises(ModelError, match=msg):
+            train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],
+                        limb_hidden=[8], prior_per_joint=bad)
+
+
 def test_files_without_lag_pool_load_as_point_sampled(db, tmp_path):
     """Model files from before pooled windows: their networks were trained on point samples."""
     m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=1, hidden=[16],

@@ -40,7 +40,8 @@ from wiimocapd.model.rbf import GaussianRBF
 Progress = Callable[[int, int, str], None]
 
 __all__ = ["METHODS", "PoseMethod", "MeanPose", "RidgePose", "KNNPose", "Xie2008", "LimbNet",
-           "LimbHeads", "DEFAULT_ALPHA_PER_JOINT", "DEFAULT_METHOD"]
+           "LimbHeads", "DEFAULT_ALPHA_PER_JOINT", "DEFAULT_PRIOR_PER_JOINT",
+           "DEFAULT_METHOD"]
 
 DEFAULT_METHOD = "limbheads"
 
@@ -936,6 +937,12 @@ DEFAULT_ALPHA_PER_JOINT: dict[str, float] = {
     "UpperLeg_L": 0.7, "LowerLeg_L": 1.0, "Foot_L": 0.8,
     "UpperLeg_R": 0.7, "LowerLeg_R": 1.0, "Foot_R": 0.8,
 }
+#: limbheads: the training mean pose's weight per joint (``prior_per_joint``), chosen on the
+#: cross-validation (``tools/cv-model --tune-prior``, seeds 0 and 1): the joints no sensor sits
+#: on, whose networks' estimate is barely better than the mean pose, are pulled towards it
+DEFAULT_PRIOR_PER_JOINT: dict[str, float] = {
+    "Hips": 0.3, "Spine": 0.1, "Chest": 0.1, "Neck": 0.4, "Hand_L": 0.2, "Hand_R": 0.2,
+}
 
 
 class LimbHeads(LimbNet):
@@ -969,7 +976,9 @@ class LimbHeads(LimbNet):
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
         return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
-                "alpha_per_joint": dict(DEFAULT_ALPHA_PER_JOINT), "limb_augment": "fixed", "limb_nets": 2,
+                "alpha_per_joint": dict(DEFAULT_ALPHA_PER_JOINT),
+                "prior_per_joint": dict(DEFAULT_PRIOR_PER_JOINT),
+                "limb_augment": "fixed", "limb_nets": 2,
                 "sensor_names": [], "joint_names": []}
 
     def _limb_plan(self, s: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp]]]:
@@ -1009,6 +1018,7 @@ class LimbHeads(LimbNet):
         s = d // 3
         self.plan_ = self._limb_plan(s)
         self._alpha_columns()  # refuse bad blend weights before training, not after
+        self._prior_columns()
         E, k_glob, k_limb = int(p["epochs"]), int(p["n_nets"]), len(self._limb_slots())
         total = (k_glob + k_limb) * E
 
@@ -1059,22 +1069,41 @@ class LimbHeads(LimbNet):
         """One bank for the global ensemble and the limb networks: each limb network reads the
         input columns it was trained on (its own-sensor window, every sensor at lag 0, the
         availability bits); on a limb's columns the global output is weighted by
-        ``1 - alpha`` and the limb network's by ``alpha``."""
-        if not getattr(self, "limb_nets_", None):
-            return super()._fold()
-        alpha = self._alpha_columns()
+        ``1 - alpha`` and the limb network's by ``alpha``; then every joint is pulled towards
+        the training mean pose by its ``prior_per_joint`` weight ``w``:
+        ``(1 - w) * networks + w * mean``."""
+        prior = self._prior_columns()
+        limbs = bool(getattr(self, "limb_nets_", None))  # not while the global nets train/load
+        alpha = self._alpha_columns() if limbs else np.zeros(len(self.y_mean_))
         n_in = self.nets_[0].Ws[0].shape[0]
         s = n_in // (3 * len(self.lags) + 1)
-        factor = 1.0 - alpha
-        const, units = self._units(factor)
-        alpha = alpha / int(self.params["limb_nets"])  # the limb's networks are averaged
-        for (own, cols), net, (ym, ys) in zip(self._limb_slots(), self.limb_nets_,
-                                              self.limb_scale_):
+        const, units = self._units((1.0 - alpha) * (1.0 - prior))
+        const = const + prior * self.y_mean_
+        alpha = alpha * (1.0 - prior) / int(self.params["limb_nets"])  # limb nets are averaged
+        for (own, cols), net, (ym, ys) in zip(self._limb_slots() if limbs else [],
+                                              getattr(self, "limb_nets_", []),
+                                              getattr(self, "limb_scale_", [])):
             a = alpha[cols]
             units.append(([*net.Ws[:-1], net.Ws[-1] * ys * a],
                           [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols,
                           self._limb_src(own, s)))
         self._bank = _NetBank(n_in, const, units)
+
+    def _prior_columns(self) -> NDArray[np.float64]:
+        """The mean pose's weight per pose-vector column: the joint's ``prior_per_joint`` entry,
+        0 for the joints it does not name."""
+        joints = list(self.params["joint_names"])
+        per_joint = dict(self.params.get("prior_per_joint") or {})
+        unknown = set(per_joint) - set(joints)
+        if unknown:
+            raise ModelError(f"limbheads: prior_per_joint names no joint: {sorted(unknown)}")
+        w = np.zeros(4 * len(joints))
+        for j, name in enumerate(joints):
+            v = float(per_joint.get(name, 0.0))
+            if not 0.0 <= v <= 1.0:
+                raise ModelError(f"limbheads: prior weight must be within [0, 1], got {v}")
+            w[4 * j:4 * j + 4] = v
+        return w
 
     def _alpha_columns(self) -> NDArray[np.float64]:
         """The limb networks' weight per pose-vector column: ``alpha``, or the joint's entry in
@@ -1105,7 +1134,8 @@ class LimbHeads(LimbNet):
     @classmethod
     def from_arrays(cls, arrays, params, n_sensors):  # type: ignore[no-untyped-def]
         # files written before these parameters existed: one network per limb, MSE, one alpha
-        params = {"limb_nets": 1, "loss": "mse", "alpha_per_joint": {}, **params}
+        params = {"limb_nets": 1, "loss": "mse", "alpha_per_joint": {}, "prior_per_joint": {},
+                  **params}
         est = super().from_arrays(arrays, params, n_sensors)
         est.plan_ = est._limb_plan(n_sensors)
         nl = len(est.params["limb_hidden"]) + 1
