@@ -77,6 +77,8 @@ def main() -> int:
     ap.add_argument("--methods", default="limbheads,limbnet,xie2008,knn,ridge,mean")
     ap.add_argument("--scale-methods", default="limbheads,xie2008")
     ap.add_argument("--factors", default="1,4,16")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="scaling table: times each model's steps this many times, in turns")
     ap.add_argument("--no-augmented", action="store_true",
                     help="skip training the default configuration (mirror + tempo clips)")
     a = ap.parse_args()
@@ -138,11 +140,15 @@ def main() -> int:
               f"{ts:.1f} s, training {time.monotonic() - t:.1f} s", flush=True)
     print("\nper-frame streaming step vs database size (training data replicated with 0.02 g "
           "noise;\nxie2008 clusters every 4*factor-th frame so gmcluster sees the same ~5.8k "
-          "frames;\nlimbnet trains epochs/factor so the number of gradient steps is the same)\n")
+          "frames;\nlimbnet trains epochs/factor so the number of gradient steps is the same;\n"
+          f"steps timed after all of a method's trainings, its models taking turns over "
+          f"{a.rounds} rounds, so the host's drift falls on every factor alike)\n")
     print("| method | factor | frames | train s | step p50 ms | step p99 ms | size |")
     print("|---|---|---|---|---|---|---|")
+    factors = [int(v) for v in a.factors.split(",")]
     for m in a.scale_methods.split(","):
-        for f in (int(v) for v in a.factors.split(",")):
+        trained = []
+        for f in factors:
             big = replicate(db, f, rng)
             kw = {}
             if m == "xie2008":
@@ -151,9 +157,15 @@ def main() -> int:
                 kw = {"epochs": max(2, 30 // f)}
             t = time.monotonic()
             model = models[m] if f == 1 and m in models else train_model(big, m, seed=0, **kw)
-            tt = time.monotonic() - t
-            st = step_times(model, Xq)
-            print(f"| {m} | {f}x | {big.n_frames} | {tt:.1f}{' (above)' if f == 1 else ''} | "
+            trained.append((f, big.n_frames, time.monotonic() - t, model))
+            del big
+        times: list[list[np.ndarray]] = [[] for _ in trained]
+        for _ in range(a.rounds):
+            for i, (_f, _n, _t, model) in enumerate(trained):
+                times[i].append(step_times(model, Xq))
+        for (f, n, tt, model), ts in zip(trained, times):
+            st = np.concatenate(ts)
+            print(f"| {m} | {f}x | {n} | {tt:.1f}{' (above)' if f == 1 and m in models else ''} | "
                   f"{np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} | "
                   f"{model_size(model)} |", flush=True)
     return 0
