@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -194,44 +195,46 @@ def report_live(lives: np.ndarray, own: float) -> None:
         print(f"  highest cutoff as smooth as the mocap (jitter_ratio <= 1): {max(smooth):g} Hz")
 
 
-def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
-    """Mean error per joint (len(ALPHAS), n_joints) on the fold's clips for each limb blend
-    weight. The offline low-pass is linear, so blending smoothed global-only and limb-only
-    outputs equals smoothing the blend: two predictions per clip serve the whole grid."""
+def smoothed_clips(model: PoseModel, test: Database, **params: object) -> list[np.ndarray]:
+    """The fold's clips through the model with ``params`` over its own for this call (the
+    bank refolded, then restored): offline-smoothed pose vectors, one array per clip."""
     est = model._method
     saved = dict(est.params)
-    outs = []
-    for alpha in (0.0, 1.0):
-        est.params.update(alpha=alpha, alpha_per_joint={})
-        est._fold()
-        outs.append([model._smooth(v, "offline") for v in clip_raws(model, test)])
-    est.params.clear()
-    est.params.update(saved)
+    est.params.update(params)
     est._fold()
+    try:
+        return [model._smooth(v, "offline") for v in clip_raws(model, test)]
+    finally:
+        est.params.clear()
+        est.params.update(saved)
+        est._fold()
+
+
+def grid_errors(model: PoseModel, test: Database,
+                blend: Callable[[float, int], np.ndarray]) -> np.ndarray:
+    """Mean error per joint (len(ALPHAS), n_joints) on the fold's clips of ``blend(w, clip)``,
+    a smoothed pose vector per clip, for each weight w of the grid."""
     gts = clip_truths(test)
     return np.array([np.concatenate([
-        angle_errors_deg(F.decode_poses((1 - w) * g + w * lm, model.reference), gt)
-        for g, lm, gt in zip(*outs, gts)]).mean(axis=0) for w in ALPHAS])
+        angle_errors_deg(F.decode_poses(blend(w, c), model.reference), gt)
+        for c, gt in enumerate(gts)]).mean(axis=0) for w in ALPHAS])
+
+
+def alpha_grid(model: PoseModel, test: Database) -> np.ndarray:
+    """Error per joint for each limb blend weight. The offline low-pass is linear, so blending
+    smoothed global-only and limb-only outputs equals smoothing the blend: two predictions per
+    clip serve the whole grid."""
+    glob, limb = (smoothed_clips(model, test, alpha=a, alpha_per_joint={}) for a in (0.0, 1.0))
+    return grid_errors(model, test, lambda w, c: (1 - w) * glob[c] + w * limb[c])
 
 
 def prior_grid(model: PoseModel, test: Database) -> np.ndarray:
-    """Mean error per joint (len(ALPHAS), n_joints) on the fold's clips for each weight of the
-    training mean pose (``(1 - w) * model + w * mean``, the model's other parameters as
-    trained). Linear before the low-pass, whose output for a constant is that constant: one
-    prediction per clip serves the whole grid."""
-    est = model._method
-    saved = dict(est.params)
-    est.params["prior_per_joint"] = {}
-    est._fold()
-    outs = [model._smooth(v, "offline") for v in clip_raws(model, test)]
-    est.params.clear()
-    est.params.update(saved)
-    est._fold()
-    gts = clip_truths(test)
-    mean = est.y_mean_
-    return np.array([np.concatenate([
-        angle_errors_deg(F.decode_poses((1 - w) * o + w * mean, model.reference), gt)
-        for o, gt in zip(outs, gts)]).mean(axis=0) for w in ALPHAS])
+    """Error per joint for each weight of the training mean pose (``(1 - w) * model + w *
+    mean``, the model's other parameters as trained). Linear before the low-pass, whose output
+    for a constant is that constant: one prediction per clip serves the whole grid."""
+    outs = smoothed_clips(model, test, prior_per_joint={})
+    mean = model._method.y_mean_
+    return grid_errors(model, test, lambda w, c: (1 - w) * outs[c] + w * mean)
 
 
 def report_grid(grids: np.ndarray, names: list[str], tuned: set[str], param: str) -> None:

@@ -1080,9 +1080,8 @@ class LimbHeads(LimbNet):
         const, units = self._units((1.0 - alpha) * (1.0 - prior))
         const = const + prior * self.y_mean_
         alpha = alpha * (1.0 - prior) / int(self.params["limb_nets"])  # limb nets are averaged
-        for (own, cols), net, (ym, ys) in zip(self._limb_slots() if limbs else [],
-                                              getattr(self, "limb_nets_", []),
-                                              getattr(self, "limb_scale_", [])):
+        limb_units = zip(self._limb_slots(), self.limb_nets_, self.limb_scale_) if limbs else []
+        for (own, cols), net, (ym, ys) in limb_units:
             a = alpha[cols]
             units.append(([*net.Ws[:-1], net.Ws[-1] * ys * a],
                           [*net.bs[:-1], (net.bs[-1] * ys + ym) * a], cols,
@@ -1092,35 +1091,36 @@ class LimbHeads(LimbNet):
     def _prior_columns(self) -> NDArray[np.float64]:
         """The mean pose's weight per pose-vector column: the joint's ``prior_per_joint`` entry,
         0 for the joints it does not name."""
-        joints = list(self.params["joint_names"])
-        per_joint = dict(self.params.get("prior_per_joint") or {})
-        unknown = set(per_joint) - set(joints)
-        if unknown:
-            raise ModelError(f"limbheads: prior_per_joint names no joint: {sorted(unknown)}")
-        w = np.zeros(4 * len(joints))
-        for j, name in enumerate(joints):
-            v = float(per_joint.get(name, 0.0))
-            if not 0.0 <= v <= 1.0:
-                raise ModelError(f"limbheads: prior weight must be within [0, 1], got {v}")
-            w[4 * j:4 * j + 4] = v
-        return w
+        names = set(self.params["joint_names"])
+        return self._joint_columns("prior_per_joint", 0.0, names, "joint",
+                                   range(len(names)))
 
     def _alpha_columns(self) -> NDArray[np.float64]:
         """The limb networks' weight per pose-vector column: ``alpha``, or the joint's entry in
         ``alpha_per_joint``, on every limb joint; 0 elsewhere (the global ensemble alone)."""
+        limb_joints = {j for _own, limb in self.LIMBS for j in limb}
+        used = sorted({int(c) // 4 for _own, cols in self.plan_ for c in cols})
+        return self._joint_columns("alpha_per_joint", float(self.params["alpha"]), limb_joints,
+                                   "limb joint", used)
+
+    def _joint_columns(self, key: str, default: float, allowed: set[str], what: str,
+                       joints_used: Any) -> NDArray[np.float64]:
+        """A per-joint weight mapping (``params[key]``) as one weight per pose-vector column:
+        the entry (or ``default``) on the joints ``joints_used`` (indices), 0 elsewhere; names
+        outside ``allowed`` and weights outside [0, 1] are refused."""
         joints = list(self.params["joint_names"])
-        per_joint = dict(self.params.get("alpha_per_joint") or {})
-        unknown = set(per_joint) - {j for _own, limb in self.LIMBS for j in limb}
+        per_joint = dict(self.params.get(key) or {})
+        unknown = set(per_joint) - allowed
         if unknown:
-            raise ModelError(f"limbheads: alpha_per_joint names no limb joint: {sorted(unknown)}")
-        alpha = np.zeros(4 * len(joints))
-        for _own, cols in self.plan_:
-            for c in cols:
-                a = float(per_joint.get(joints[c // 4], self.params["alpha"]))
-                if not 0.0 <= a <= 1.0:
-                    raise ModelError(f"limbheads: alpha must be within [0, 1], got {a}")
-                alpha[c] = a
-        return alpha
+            raise ModelError(f"limbheads: {key} names no {what}: {sorted(unknown)}")
+        w = np.zeros(4 * len(joints))
+        for j in joints_used:
+            v = float(per_joint.get(joints[j], default))
+            if not 0.0 <= v <= 1.0:
+                raise ModelError(f"limbheads: {key}: the weight of {joints[j]} must be within "
+                                 f"[0, 1], got {v}")
+            w[4 * j:4 * j + 4] = v
+        return w
 
     def to_arrays(self):  # type: ignore[no-untyped-def]
         a = super().to_arrays()
