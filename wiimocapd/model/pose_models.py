@@ -962,6 +962,9 @@ class LimbHeads(LimbNet):
     the thigh, foot and upper arm mostly from them, while the shoulder and the hand (no sensor
     of their own, mostly posture prior) are best from the global ensemble. Blending is after
     training, so it changes no network.
+
+    Its networks, global and limb, train with a learning rate of 1e-3 instead of
+    ``limbnet``'s 2e-3: 0.03° lower on the cross-validation (docs/model.md).
     """
 
     name = "limbheads"
@@ -975,7 +978,7 @@ class LimbHeads(LimbNet):
 
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
-        return {**LimbNet.defaults(), "limb_hidden": [128, 128], "alpha": 0.5,
+        return {**LimbNet.defaults(), "lr": 1e-3, "limb_hidden": [128, 128], "alpha": 0.5,
                 "alpha_per_joint": dict(DEFAULT_ALPHA_PER_JOINT),
                 "prior_per_joint": dict(DEFAULT_PRIOR_PER_JOINT),
                 "limb_augment": "fixed", "limb_nets": 2,
