@@ -66,7 +66,7 @@ def main() -> int:
     try:
         only = sorted({int(v) - 1 for v in str(a.folds).split(",")})
     except ValueError:
-        ap.error(f"--folds: expected fold numbers 1-3, got {a.folds!r}")
+        only = []
     if not only or only[0] < 0 or only[-1] > 2:
         ap.error(f"--folds: expected fold numbers 1-3, got {a.folds!r}")
     params: dict[str, object] = {}

@@ -1094,8 +1094,8 @@ class LimbHeads(LimbNet):
     def _prior_columns(self) -> NDArray[np.float64]:
         """The mean pose's weight per pose-vector column: the joint's ``prior_per_joint`` entry,
         0 for the joints it does not name."""
-        names = set(self.params["joint_names"])
-        return self._joint_columns("prior_per_joint", 0.0, names, "joint",
+        names = list(self.params["joint_names"])
+        return self._joint_columns("prior_per_joint", 0.0, set(names), "joint",
                                    range(len(names)))
 
     def _alpha_columns(self) -> NDArray[np.float64]:
