@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("record", "record the connected controllers to a hid-recorder file"),
     "inspect": ("inspect", "summarise a hid-recorder file: devices, calibration, rates"),
     "synth": ("synth", "synthesise Wii Remote recordings from BVH motion capture"),
+    "mocap": ("mocap", "get the training motion capture clips (mocap fetch)"),
     "sync": ("sync", "align a recording with its mocap take by the fist strikes"),
     "database": ("database", "build a synchronised (sensor frame, pose) database"),
     "train": ("train", "train a pose model from mocap and recordings"),

@@ -67,6 +67,10 @@ class SyncError(WiimocapError):
     """No fist strike could be found to align mocap and sensors."""
 
 
+class FetchError(WiimocapError):
+    """Training motion could not be fetched: the message names the source (or --out) and why."""
+
+
 class WireError(WiimocapError, ValueError):
     """ZeroMQ frames that do not decode as a wiimocapd message (bad topic, msgpack or schema)."""
 
