@@ -13,7 +13,7 @@ from pathlib import Path
 import structlog
 
 ROOT = Path(__file__).resolve().parents[1]
-MOCAP = ROOT.parent / "shared" / "mocap"
+MOCAP = ROOT / "fixtures" / "mocap"
 RECORDING = ROOT / "fixtures" / "sim-4x-swing.hid"
 CLIP = "dataset-1_bow_normal_001.bvh"
 

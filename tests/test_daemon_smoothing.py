@@ -12,7 +12,7 @@ from wiimocapd.config import SmoothingConfig, parse_config
 from wiimocapd.daemon import fit_model, live_filter
 from wiimocapd.model.runtime import load_pose_model
 
-MODEL = Path(__file__).resolve().parent.parent / "fixtures" / "default-model.npz"
+MODEL = Path(__file__).resolve().parent.parent / "wiimocapd" / "data" / "default-model.npz"
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,9 @@
 """The synchronised database: synthesised and recorded routes, file format."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from fixture_files import MOCAP
 from wiimocapd.database import Database, build_from_bvh, build_from_recordings
 from wiimocapd.errors import ModelError
 from wiimocapd.sensors.profiles import get_profile
@@ -16,9 +15,7 @@ from wiimocapd.skeleton.bvh import write_bvh
 from wiimocapd.skeleton.jointset import pose_to_motion
 from wiimocapd.skeleton.kinematics import motion_to_clip
 
-MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
-CLIPS = ["dataset-1_run_normal_001.bvh", "dataset-1_walk-back_normal_001.bvh"]
-pytestmark = pytest.mark.skipif(not MOCAP.is_dir(), reason="shared mocap not found")
+CLIPS = ["dataset-1_run_normal_001.bvh", "dataset-1_dash_normal_001.bvh"]
 
 
 def test_build_save_load_round_trip(tmp_path):

@@ -63,7 +63,8 @@ def test_unit_exposure_is_at_most_3(tmp_path: Path) -> None:
 def test_unit_essentials() -> None:
     s = unit_settings()
     assert s["Type"] == ["notify"] and s["WatchdogSec"] == ["5"]
-    assert s["ExecStart"] == ["/usr/bin/wiimocapd run --config /etc/wiimocapd/wiimocapd.toml"]
+    assert s["ExecStart"] == ["/opt/wiimocapd/bin/wiimocapd run --config "
+                              "/etc/wiimocapd/wiimocapd.toml"]  # the venv of tools/install-service
     assert s["ExecReload"] == ["/bin/kill -HUP $MAINPID"] and s["Restart"] == ["on-failure"]
     assert (s["User"], s["Group"]) == (["wiimocapd"], ["wiimocapd"])
     # hidraw must stay reachable under the sandbox

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FIX = ROOT / "fixtures"
 DEMO_HID = FIX / "demo.hid"
 DEMO_GT = FIX / "demo.gt.bvh"
-DEFAULT = FIX / "default-model.npz"
+DEFAULT = ROOT / "wiimocapd" / "data" / "default-model.npz"
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,6 @@ def test_eval_corrupt_model_exits_1_without_traceback(tmp_path):
     assert str(bad) in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.skipif(not DEFAULT.exists(), reason="run tools/build-default-model")
 def test_bundled_model_on_fixture_recordings():
     from wiimocapd.model.runtime import frame_availability
     from wiimocapd.sensors.sync_take import replay_frames
@@ -74,7 +73,6 @@ def test_bundled_model_on_fixture_recordings():
         np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-9)
 
 
-@pytest.mark.skipif(not DEFAULT.exists(), reason="run tools/build-default-model")
 def test_eval_json_and_export(tmp_path, capsys):
     js = tmp_path / "e.json"
     assert main(["eval", "--model", str(DEFAULT), "--bvh", str(DEMO_GT), "--hid", str(DEMO_HID),

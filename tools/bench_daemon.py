@@ -49,22 +49,10 @@ def proc_sample(pid: int) -> tuple[float, float]:
 
 
 def pick_model(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    bundled = ROOT / "fixtures" / "default-model.npz"
-    if bundled.is_file():
-        return bundled
-    print("no fixtures/default-model.npz: training a small ridge model on one clip", file=sys.stderr)
-    import structlog
+    """--model, else the default model bundled in the package (what the service runs)."""
+    from wiimocapd.bundled import model_or_bundled
 
-    from wiimocapd.database import build_from_bvh
-    from wiimocapd.model.runtime import train_model
-
-    with structlog.testing.capture_logs():
-        db = build_from_bvh([ROOT.parent / "shared" / "mocap" / "dataset-1_bow_normal_001.bvh"])
-    path = Path(tempfile.mkdtemp()) / "bench-ridge.npz"
-    train_model(db, method="ridge").save(path)
-    return path
+    return model_or_bundled(arg)
 
 
 class Readers(threading.Thread):

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import signal
 import threading
 import time
@@ -38,6 +37,7 @@ import numpy as np
 import structlog
 import zmq
 
+from .bundled import BUNDLED_MODEL_NAME, bundled_model_path
 from .capture import sources
 from .capture.link import ControllerLink
 from .capture.pipeline import LiveCapture
@@ -58,11 +58,6 @@ from .transports.recording import Recording, read_recording
 
 log = structlog.get_logger("wiimocapd.daemon")
 
-#: Where the bundled default model is looked for, first hit wins: ``$WIIMOCAPD_BUNDLED_MODEL``,
-#: then ``fixtures/default-model.npz`` of the source checkout this package runs from (editable
-#: installs, ``tools/demo``), then ``wiimocapd/data/default-model.npz`` inside the package.
-BUNDLED_MODEL_NAME = "default-model.npz"
-
 #: The Wii Remote's continuous report rate on a PC (no sniff mode, PROTOCOL §0.5); ``dropped`` on
 #: the status topic is estimated against it (no sequence numbers in the reports).
 NOMINAL_REPORT_HZ = 100.0
@@ -73,17 +68,6 @@ NOTIFY_STATUS_PERIOD_S = 5.0
 #: A connected sensor held this many ticks or more makes the pose ``stale`` (a lost report is
 #: common at 100 Hz reports / 60 Hz ticks; two ticks without a sample is not).
 STALE_FLAG_TICKS = 2
-
-
-def bundled_model_path() -> Path | None:
-    """The bundled default model (see :data:`BUNDLED_MODEL_NAME`), or None if not shipped."""
-    env = os.environ.get("WIIMOCAPD_BUNDLED_MODEL")
-    here = Path(__file__).resolve().parent
-    for candidate in (Path(env) if env else None, here.parent / "fixtures" / BUNDLED_MODEL_NAME,
-                      here / "data" / BUNDLED_MODEL_NAME):
-        if candidate is not None and candidate.is_file():
-            return candidate
-    return None
 
 
 def resolve_model_path(config: Config, cli_model: str | None) -> Path:

@@ -7,16 +7,18 @@ from wiimocapd.sensors.takes import load_take
 
 
 def test_mirrored_take_reproduces_the_reflected_positions(mocap_dir):
-    take = load_take(mocap_dir / "dataset-2_wave-right-hand_normal_001.bvh")
+    take = load_take(mocap_dir / "dataset-1_guide_normal_001.bvh")
     mirrored = mirror_take(take)
     # the mirrored rotations on the unchanged skeleton put every joint where the reflection is
     assert mirror_positions_check(take, mirrored) < 1e-3
     names = list(take.skeleton.names)
     gp, _ = take.global_pose()
     gm, _ = mirrored.global_pose()
-    # the right-hand wave became a left-hand wave
-    assert gp[:, names.index("Hand_R"), 1].max() > 1.5 > gm[:, names.index("Hand_R"), 1].max()
-    assert gm[:, names.index("Hand_L"), 1].max() > 1.5
+    # the right hand that guides (raised to ~1.24 m, the left stays below ~0.92 m) became the left
+    top = {side: (gp[:, names.index(f"Hand_{side}"), 1].max(),
+                  gm[:, names.index(f"Hand_{side}"), 1].max()) for side in "LR"}
+    assert top["R"][0] > 1.1 > top["L"][0] and top["L"][1] > 1.1 > top["R"][1], top
+    np.testing.assert_allclose(top["L"][1], top["R"][0], atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(mirrored.pose.local_rotations, axis=-1), 1.0,
                                atol=1e-9)
     # mirroring twice gives the take back

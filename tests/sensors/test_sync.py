@@ -18,11 +18,12 @@ from wiimocapd.transports.recording import parse_recording
 
 CLIPS = [
     "dataset-1_walk_normal_001.bvh", "dataset-1_punch_normal_001.bvh",
-    "dataset-1_bow_normal_001.bvh", "dataset-2_wave-left-hand_normal_001.bvh",
-    "dataset-1_kick_normal_001.bvh", "dataset-1_run_normal_001.bvh",
-    "dataset-1_dash_normal_001.bvh", "dataset-2_raise-up-both-hands_active_001.bvh",
-    "dataset-1_guide_old_001.bvh", "dataset-2_walk-turn-left_active_001.bvh",
-]
+    "dataset-1_bow_normal_001.bvh", "dataset-2_wave-both-hands_normal_001.bvh",
+    "dataset-1_byebye_normal_001.bvh", "dataset-1_run_normal_001.bvh",
+    "dataset-1_dash_normal_001.bvh", "dataset-2_raise-up-both-hands_normal_001.bvh",
+    "dataset-1_guide_normal_001.bvh", "dataset-2_walk-turn-left_normal_001.bvh",
+    "dataset-1_walk_happy_001.bvh",
+]  # every real clip in fixtures/mocap
 
 
 def _sync(take, frames):

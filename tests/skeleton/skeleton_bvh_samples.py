@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-MOCAP_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
+MOCAP_DIR = Path(__file__).resolve().parents[2] / "fixtures" / "mocap"  # 11 real clips (CC BY-NC)
 
 JointSpec = tuple[str, "str | None", tuple[float, float, float], list[str], "tuple[float, float, float] | None"]
 

@@ -1,4 +1,4 @@
-"""BVH reader/writer: the shared database round trip, other conventions, strict errors, fuzzing."""
+"""BVH reader/writer: the fixture clips' round trip, other conventions, strict errors, fuzzing."""
 
 from __future__ import annotations
 
@@ -38,12 +38,9 @@ Frame Time: 0.0333333
 # 10 End Site, 12 OFFSET, 15 '}' (root), 16 MOTION, 17 Frames, 18 Frame Time, 19-20 rows
 
 
-def shared_files() -> list:
-    if not MOCAP_DIR.is_dir():
-        pytest.skip(f"shared mocap database not found at {MOCAP_DIR}")
+def mocap_files() -> list:
     files = sorted(MOCAP_DIR.glob("*.bvh"))
-    if not files:
-        pytest.skip("no BVH files in the shared database")
+    assert len(files) >= 11, f"expected the 11 committed clips in {MOCAP_DIR}"
     return files
 
 
@@ -62,9 +59,9 @@ def test_small_parse() -> None:
     assert clip.path == "small.bvh" and clip.index("Spine") == 1
 
 
-def test_round_trip_whole_shared_database_exact() -> None:
-    """read → write → read reproduces every number of all 60 clips (they are printed with 6 digits)."""
-    files = shared_files()
+def test_round_trip_every_fixture_clip_exact() -> None:
+    """read → write → read reproduces every number of every real clip (6 significant digits)."""
+    files = mocap_files()
     frames = 0
     for f in files:
         clip = read_bvh(f)

@@ -1,4 +1,4 @@
-"""The 18-joint pose set: maps from the shared and CMU skeletons preserve global rotations/positions."""
+"""The 18-joint pose set: maps from the Bandai and CMU skeletons keep global rotations/positions."""
 
 from __future__ import annotations
 
@@ -25,11 +25,8 @@ from wiimocapd.skeleton.jointset import (
 from wiimocapd.skeleton.kinematics import Skeleton, clip_to_motion, motion_to_clip
 
 
-def shared_motion(name: str = "dataset-1_walk_normal_001.bvh"):
-    path = MOCAP_DIR / name
-    if not path.is_file():
-        pytest.skip(f"shared mocap file not found: {path}")
-    return clip_to_motion(read_bvh(path))
+def mocap_motion(name: str = "dataset-1_walk_normal_001.bvh"):
+    return clip_to_motion(read_bvh(MOCAP_DIR / name))
 
 
 def sign_aligned_close(a: np.ndarray, b: np.ndarray, atol: float) -> None:
@@ -50,14 +47,14 @@ def test_joints_18_layout() -> None:
 
 @pytest.mark.parametrize("jointset", [JOINTS_18, JOINTS_19])
 def test_bandai_pose_reproduces_source_fk(jointset) -> None:
-    m = shared_motion()
+    m = mocap_motion()
     jm = detect_joint_map(m.skeleton, jointset)
     assert jm.name == "bandai"
     pose = extract_pose(m, jm)
     assert pose.local_rotations.shape == (m.n_frames, jointset.n_joints, 4)
     src = [m.skeleton.index(s) for s in jm.sources]
     p_src, r_src = m.global_pose()
-    # the shared files' non-root position channels equal the OFFSETs only to ~1e-5 cm: take the
+    # the Bandai files' non-root position channels equal the OFFSETs only to ~1e-5 cm: take the
     # clip's own (constant) translations for an exact comparison, the OFFSETs for a 1 µm one
     exact_sk = skeleton_for_jointset(m.skeleton, jm, source_offsets=m.local_translations.mean(axis=0))
     p, r = pose_to_motion(pose, exact_sk).global_pose()
@@ -69,7 +66,7 @@ def test_bandai_pose_reproduces_source_fk(jointset) -> None:
 
 
 def test_neck_end_site_carries_the_head_position() -> None:
-    m = shared_motion()
+    m = mocap_motion()
     sk18 = skeleton_for_jointset(m.skeleton, BANDAI_MAP, m.local_translations.mean(axis=0))
     pose = extract_pose(m, BANDAI_MAP)
     p, r = pose_to_motion(pose, sk18).global_pose()
@@ -119,7 +116,7 @@ def test_cmu_chains_compose_skipped_joints() -> None:
     assert chains["Spine"] == ["LowerBack", "Spine"]
     assert chains["UpperLeg_L"] == ["LHipJoint", "LeftUpLeg"]
     assert chains["Chest"] == ["Spine1"]
-    bandai = shared_motion()
+    bandai = mocap_motion()
     root_chain = [bandai.skeleton.names[c] for c in BANDAI_MAP.chains(bandai.skeleton)[0]]
     assert root_chain == ["joint_Root", "Hips"]
 
@@ -138,13 +135,13 @@ def test_wrong_ancestry_is_an_error() -> None:
     names = {n: n for n in JOINTS_19.joints}
     names["LowerArm_L"] = "LowerArm_R"
     jm = make_joint_map("swapped", names)
-    m = shared_motion("dataset-1_dash_normal_001.bvh")
+    m = mocap_motion("dataset-1_dash_normal_001.bvh")
     with pytest.raises(JointMapError, match="not an ancestor"):
         extract_pose(m, jm)
 
 
 def test_pose_exports_to_bvh_and_back() -> None:
-    m = shared_motion("dataset-1_dash_normal_001.bvh")
+    m = mocap_motion("dataset-1_dash_normal_001.bvh")
     pose = extract_pose(m, BANDAI_MAP)
     sk = skeleton_for_jointset(m.skeleton, BANDAI_MAP)
     motion = pose_to_motion(pose, sk)
@@ -161,7 +158,7 @@ def test_pose_exports_to_bvh_and_back() -> None:
 
 
 def test_pose_vectors_are_hemisphere_consistent() -> None:
-    m = shared_motion()
+    m = mocap_motion()
     pose = extract_pose(m, BANDAI_MAP)
     flipped = pose.local_rotations * np.where(np.random.default_rng(0).random(pose.local_rotations.shape[:2]) < 0.5, -1, 1)[..., None]
     ref = quat.mean_quaternion(flipped)

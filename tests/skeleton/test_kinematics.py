@@ -21,11 +21,8 @@ from wiimocapd.skeleton.kinematics import (
 )
 
 
-def shared_clip(name: str = "dataset-1_walk_normal_001.bvh"):
-    path = MOCAP_DIR / name
-    if not path.is_file():
-        pytest.skip(f"shared mocap file not found: {path}")
-    return read_bvh(path)
+def mocap_clip(name: str = "dataset-1_walk_normal_001.bvh"):
+    return read_bvh(MOCAP_DIR / name)
 
 
 def chain_bvh(root_channels: str, root_values: str, b_channels: str, b_values: str) -> str:
@@ -116,8 +113,8 @@ def test_position_channels_override_offsets_per_axis() -> None:
     np.testing.assert_allclose(root_only.root_position, [[10, 0, 0]])
 
 
-def test_shared_clip_is_plausible_human() -> None:
-    m = clip_to_motion(shared_clip())
+def test_real_clip_is_plausible_human() -> None:
+    m = clip_to_motion(mocap_clip())
     pos, _ = m.global_pose()
     n = m.skeleton.names
     assert m.local_rotations.shape == (m.n_frames, 22, 4)
@@ -130,7 +127,7 @@ def test_shared_clip_is_plausible_human() -> None:
 
 @pytest.mark.parametrize("order", ["ZXY", "XYZ", "ZYX", "YXZ"])
 def test_motion_to_clip_round_trip_preserves_fk(order: str) -> None:
-    clip = shared_clip("dataset-1_dash_normal_001.bvh")
+    clip = mocap_clip("dataset-1_dash_normal_001.bvh")
     m = clip_to_motion(clip)
     with pytest.raises(ValueError, match="Hips"):
         motion_to_clip(m, order, with_positions="root")
@@ -151,7 +148,7 @@ def test_motion_to_clip_round_trip_preserves_fk(order: str) -> None:
 
 
 def test_resample_30_to_60_keeps_source_frames_and_is_smooth() -> None:
-    m = clip_to_motion(shared_clip())
+    m = clip_to_motion(mocap_clip())
     r = resample(m, 60.0)
     assert r.n_frames == 2 * m.n_frames - 1
     assert r.frame_time_s == pytest.approx(1 / 60)
@@ -200,7 +197,7 @@ def test_tpose_first_frame_detection() -> None:
     natural = clip_to_motion(parse_bvh(build_bvh(joints, random_motion(joints, 30, tpose_first=False))))
     assert not is_tpose_first_frame(natural)
     assert drop_tpose_frame(natural) is natural
-    assert not is_tpose_first_frame(clip_to_motion(shared_clip()))
+    assert not is_tpose_first_frame(clip_to_motion(mocap_clip()))
 
 
 def test_load_motion_skip_tpose(tmp_path) -> None:

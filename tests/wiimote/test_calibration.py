@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixture_files import WIIMOTE
 from wiimocapd.errors import CalibrationError
 from wiimocapd.wiimote.calibration import (
     DEFAULT_NUNCHUK,
@@ -21,8 +22,7 @@ from wiimocapd.wiimote.calibration import (
     parse_wiimote_calibration,
 )
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared"
-EEPROM_DUMP = SHARED / "wiimote" / "xwiimote_eeprom.dump"
+EEPROM_DUMP = WIIMOTE / "xwiimote_eeprom.dump"
 
 XWIIMOTE = bytes.fromhex("84 82 86 30 9f 9d 9f 02 40 2e")
 WIIBREW = bytes.fromhex("82 82 82 15 9C 9C 9E 38 40 3E")
@@ -43,8 +43,6 @@ def load_eeprom_dump(path: Path) -> dict[int, int]:
 
 @pytest.fixture(scope="module")
 def eeprom() -> dict[int, int]:
-    if not EEPROM_DUMP.exists():
-        pytest.skip(f"{EEPROM_DUMP} not found (shared/ must sit beside the repo)")
     return load_eeprom_dump(EEPROM_DUMP)
 
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
+from fixture_files import WIIMOTE
 from wiimocapd.errors import (
     OversizedReportError,
     ReportError,
@@ -32,8 +31,7 @@ from wiimocapd.wiimote.reports import (
     parse_input,
 )
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared"
-RDESC = SHARED / "wiimote" / "xwiimote_rdesc.dump"
+RDESC = WIIMOTE / "xwiimote_rdesc.dump"
 
 
 def h(text: str) -> bytes:
@@ -63,8 +61,6 @@ def _descriptor_lengths(raw: bytes) -> tuple[dict[int, int], dict[int, int]]:
 
 
 def test_payload_lengths_match_the_real_hid_descriptor() -> None:
-    if not RDESC.exists():
-        pytest.skip(f"{RDESC} not found (shared/ must sit beside the repo)")
     text = RDESC.read_text()
     hex_block = text.split("Raw dump (hexadecimal):")[1].split("\n\n")[0]
     inputs, outputs = _descriptor_lengths(bytes.fromhex(hex_block))

@@ -1,4 +1,5 @@
-"""Evaluate a pose model on recordings against their ground-truth mocap.
+"""Evaluate a pose model (--model; without it the bundled default model) on recordings against
+their ground-truth mocap.
 
 Recordings (--hid) are paired with the ground-truth clips (--bvh, e.g. the CLIP.gt.bvh that
 `wiimocapd synth` writes) in order. Recording frames come from the real capture pipeline
@@ -23,7 +24,8 @@ from typing import Any
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, metavar="MODEL.npz")
+    p.add_argument("--model", metavar="MODEL.npz",
+                   help="the model to score (default: the bundled default model)")
     p.add_argument("--bvh", nargs="+", required=True, metavar="GT.bvh", help="ground truth")
     p.add_argument("--hid", nargs="+", required=True, metavar="REC.hid", help="recordings")
     p.add_argument("--json", metavar="OUT.json", help="write the metrics as JSON")
@@ -174,6 +176,7 @@ def plot(path: str, model: Any, pairs: list[tuple[str, Any, Any]]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..bundled import model_or_bundled
     from ..errors import ConfigError
     from ..model.metrics import summarise
     from ..model.runtime import load_pose_model
@@ -181,7 +184,10 @@ def run(args: argparse.Namespace) -> int:
     if len(args.bvh) != len(args.hid):
         raise ConfigError(f"expected as many --bvh as --hid files, got {len(args.bvh)} and "
                           f"{len(args.hid)}")
-    model = load_pose_model(args.model)
+    model_path = model_or_bundled(args.model)
+    if args.model is None:
+        print(f"eval: the bundled default model {model_path}", file=sys.stderr, flush=True)
+    model = load_pose_model(model_path)
     drop = tuple(s.strip() for s in (args.drop_sensors or "").split(",") if s.strip())
     for s in drop:
         if s not in model.sensor_names:
@@ -198,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
                           + (f"; dropped {','.join(drop)}" if drop else "") + f"; {args.smooth})")
     print(format_table(rows, overall, title))
     if args.json:
-        out = {"model": str(args.model), "method": model.method, "smooth": args.smooth,
+        out = {"model": str(model_path), "method": model.method, "smooth": args.smooth,
                "used_sensors": list(model.used_sensors), "dropped_sensors": list(drop),
                "overall": overall, "clips": rows}
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")

@@ -1,17 +1,19 @@
 """Run a pose model over a recording and write the poses as BVH (Blender, MotionBuilder ...).
 
-The root has no heading (accelerometers cannot see it) and no translation: it stays at its rest
-height. Smoothing as in `eval` (default zero-phase offline; --smooth causal is what the live
-stream gives).
+The model is --model, else the bundled default model. The root has no heading (accelerometers
+cannot see it) and no translation: it stays at its rest height. Smoothing as in `eval` (default
+zero-phase offline; --smooth causal is what the live stream gives).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, metavar="MODEL.npz")
+    p.add_argument("--model", metavar="MODEL.npz",
+                   help="the pose model (default: the bundled default model)")
     p.add_argument("--hid", required=True, metavar="REC.hid", help="recording")
     p.add_argument("--out", required=True, metavar="POSES.bvh")
     p.add_argument("--smooth", default="offline", choices=["offline", "causal", "none"])
@@ -20,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ..bundled import model_or_bundled
     from ..errors import ConfigError
     from ..model.runtime import frame_availability, load_pose_model
     from ..sensors.sync_take import replay_frames
@@ -28,7 +31,10 @@ def run(args: argparse.Namespace) -> int:
     from ..skeleton.kinematics import motion_to_clip
     from ..transports.recording import read_recording
 
-    model = load_pose_model(args.model)
+    model_path = model_or_bundled(args.model)
+    if args.model is None:
+        print(f"export: the bundled default model {model_path}", file=sys.stderr, flush=True)
+    model = load_pose_model(model_path)
     frames = replay_frames(read_recording(args.hid), model.layout)
     if not frames:
         raise ConfigError(f"{args.hid}: the recording holds no frames")
@@ -38,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     q = model.predict(X, av, smooth=args.smooth)
     js = next((j for j in (JOINTS_18, JOINTS_19) if j.joints == model.joint_names), None)
     if js is None:
-        raise ConfigError(f"{args.model}: joint set {model.joint_names} is not a known set")
+        raise ConfigError(f"{model_path}: joint set {model.joint_names} is not a known set")
     sk = model.skeleton()
     root = np.tile(sk.offsets[0], (len(q), 1))
     pose = Pose(js, q, root, 1.0 / 60.0)

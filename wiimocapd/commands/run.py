@@ -5,8 +5,9 @@ simulated Wii Remotes on the real clock; ``--replay FILE.hid`` replays a recordi
 recorded (``--fast``: as fast as possible, ``--loop``: over and over, ``t`` keeps growing). The
 config is ``/etc/wiimocapd/wiimocapd.toml`` unless ``--config`` names one (a missing default
 file means built-in defaults); flags override it. The model is ``--model``, else the config's
-``model.path``, else (``model.fallback_to_bundled``) the bundled ``fixtures/default-model.npz``
-(or ``$WIIMOCAPD_BUNDLED_MODEL``). SIGTERM stops, SIGHUP reloads config and model.
+``model.path``, else (``model.fallback_to_bundled``) the default model bundled in the package
+(``wiimocapd/data/default-model.npz``, or ``$WIIMOCAPD_BUNDLED_MODEL``). SIGTERM stops, SIGHUP
+reloads config and model.
 """
 
 from __future__ import annotations
