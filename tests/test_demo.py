@@ -12,29 +12,28 @@ from daemon_support import free_port
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_demo(default_endpoint: str) -> subprocess.CompletedProcess[str]:
+def start_demo(default_endpoint: str) -> subprocess.Popen[str]:
     env = dict(os.environ, CI="1", WIIMOCAPD_DEMO_ENDPOINT=default_endpoint)
-    return subprocess.run([str(ROOT / "tools" / "demo"), "--seconds", "6"], env=env,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.Popen([str(ROOT / "tools" / "demo"), "--seconds", "6"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def test_demo_uses_the_default_endpoint_when_free_and_another_port_when_taken() -> None:
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    proc = run_demo(endpoint)
-    assert proc.returncode == 0, proc.stderr
-    assert f"streaming on the default endpoint {endpoint}" in proc.stderr
-    assert f"listening on {endpoint} " in proc.stdout
-
-    with socket.socket() as taken:  # someone else's server on the default port
-        taken.bind(("127.0.0.1", int(endpoint.rsplit(":", 1)[1])))
+    free, taken_endpoint = (f"tcp://127.0.0.1:{free_port()}" for _ in range(2))
+    with socket.socket() as taken:  # someone else's server on the second default
+        taken.bind(("127.0.0.1", int(taken_endpoint.rsplit(":", 1)[1])))
         taken.listen()
-        proc = run_demo(endpoint)
-    assert proc.returncode == 0, proc.stderr
-    line = next(ln for ln in proc.stderr.splitlines() if "is in use" in ln)
+        demos = [start_demo(free), start_demo(taken_endpoint)]  # side by side: half the time
+        (out_free, err_free), (out_taken, err_taken) = (d.communicate(timeout=120) for d in demos)
+    assert [d.returncode for d in demos] == [0, 0], err_free + err_taken
+    # listen exits 0 only once poses arrived: the stream is on the endpoint that was printed
+    assert f"streaming on the default endpoint {free}" in err_free
+    assert f"listening on {free} " in out_free
+    line = next(ln for ln in err_taken.splitlines() if "is in use" in ln)
     other = line.rsplit("streaming on ", 1)[1].removesuffix(" instead")
-    assert line.startswith(f"tools/demo: {endpoint} is in use")
-    assert other.startswith("tcp://127.0.0.1:") and other != endpoint
-    assert f"listening on {other} " in proc.stdout
+    assert line.startswith(f"tools/demo: {taken_endpoint} is in use")
+    assert other.startswith("tcp://127.0.0.1:") and other not in (taken_endpoint, free)
+    assert f"listening on {other} " in out_taken
 
 
 def test_the_demos_default_is_the_daemons_default_endpoint() -> None:
