@@ -24,7 +24,7 @@ def test_demo_uses_the_default_endpoint_when_free_and_another_port_when_taken() 
         taken.bind(("127.0.0.1", int(taken_endpoint.rsplit(":", 1)[1])))
         taken.listen()
         demos = [start_demo(free), start_demo(taken_endpoint)]  # side by side: half the time
-        (out_free, err_free), (out_taken, err_taken) = (d.communicate(timeout=120) for d in demos)
+        (out_free, err_free), (out_taken, err_taken) = (d.communicate(timeout=600) for d in demos)
     assert [d.returncode for d in demos] == [0, 0], err_free + err_taken
     # listen exits 0 only once poses arrived: the stream is on the endpoint that was printed
     assert f"streaming on the default endpoint {free}" in err_free

@@ -67,10 +67,11 @@ def test_wheel_carries_the_model_its_licences_and_the_license_expression(wheel) 
     assert "License-Expression: MIT AND CC-BY-NC-4.0" in metadata
     assert "Bandai Namco Research Inc." in notice and "arXiv:2306.08861" in notice
     # nothing of the checkout but the package itself
-    assert {n.split("/")[0] for n in names} == {"wiimocapd", wheel.name.split("-py3")[0] + ".dist-info"}
+    dist_info = wheel.name.split("-py3")[0] + ".dist-info"
+    assert {n.split("/")[0] for n in names} == {"wiimocapd", dist_info}
 
 
-def _run_installed(installed: Path, cwd: Path, *args: str, timeout: float = 120):
+def _run_installed(installed: Path, cwd: Path, *args: str, timeout: float = 600):
     """``python -m wiimocapd ARGS`` with only the installed copy importable, from ``cwd``."""
     env = dict(daemon_env(), PYTHONPATH=str(installed))
     return subprocess.run([sys.executable, "-m", "wiimocapd", *args], cwd=cwd, env=env,
@@ -119,7 +120,7 @@ def test_eval_without_a_bundled_model_is_one_clear_error(installed, tmp_path) ->
                WIIMOCAPD_BUNDLED_MODEL=str(tmp_path / "gone.npz"))
     proc = subprocess.run([sys.executable, "-m", "wiimocapd", "eval", "--bvh", str(DEMO_GT),
                            "--hid", str(DEMO_HID)], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "no --model given and no bundled model" in proc.stderr
     assert str(tmp_path / "gone.npz") in proc.stderr

@@ -183,3 +183,9 @@ def test_wiiuse_style_clone_nunchuk_block() -> None:
 
 def test_is_blank() -> None:
     assert is_blank(b"\xff" * 16) and not is_blank(b"\xff" * 15 + b"\x00") and not is_blank(b"")
+
+
+def test_the_simulated_remote_answers_with_the_real_eeprom_bytes(eeprom: dict[int, int]) -> None:
+    from wiimocapd.transports.simulated import XWIIMOTE_EEPROM_HEAD
+
+    assert XWIIMOTE_EEPROM_HEAD == block(eeprom, 0x00, len(XWIIMOTE_EEPROM_HEAD))

@@ -68,6 +68,13 @@ def test_payload_lengths_match_the_real_hid_descriptor() -> None:
     assert outputs == {int(k): v for k, v in OUTPUT_PAYLOAD_LEN.items()}
 
 
+def test_the_packaged_descriptor_is_the_real_dump() -> None:
+    from wiimocapd.transports.recording import WIIMOTE_RDESC_RAW
+
+    hex_block = RDESC.read_text().split("Raw dump (hexadecimal):")[1].split("\n\n")[0]
+    assert WIIMOTE_RDESC_RAW == bytes.fromhex(hex_block)
+
+
 def test_report_id_values() -> None:
     assert ReportId.STATUS == 0x20 and ReportId.READ_DATA == 0x21 and ReportId.ACK == 0x22
     assert ReportId.CORE == 0x30 and ReportId.CORE_ACCEL == 0x31

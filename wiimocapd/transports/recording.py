@@ -36,7 +36,7 @@ def _load_rdesc_raw() -> bytes:
 
 
 #: The Wii Remote's HID report descriptor exactly as dumped by xwiimote (doc/rdesc.dump, 218 bytes,
-#: MIT licence: /work/shared/wiimote/xwiimote_LICENSE.txt), including the trailing 0x00 pad byte.
+#: MIT licence: data/LICENSE-xwiimote-MIT.txt), including the trailing 0x00 pad byte.
 WIIMOTE_RDESC_RAW: bytes = _load_rdesc_raw()
 
 #: The descriptor as hid-recorder writes it: hid-tools re-serialises the parsed descriptor, which

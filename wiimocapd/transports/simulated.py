@@ -59,7 +59,7 @@ MOTIONPLUS_INACTIVE_ID = bytes.fromhex("0000a6200005")  # at 0xA600FA [K wiimote
 
 #: First 0x2A bytes of a genuine Wii Remote's EEPROM: IR calibration at 0x00 (+ copy at 0x0B) and
 #: accelerometer calibration at 0x16 (+ backup at 0x20). Source: xwiimote doc/eeprom.dump @4df713d
-#: (/work/shared/wiimote/xwiimote_eeprom.dump), MIT licence (xwiimote_LICENSE.txt). The rest of
+#: (fixtures/wiimote/xwiimote_eeprom.dump), MIT licence (data/LICENSE-xwiimote-MIT.txt). The rest of
 #: the dump up to 0x16FF is zero apart from a few bytes near 0x16D0 that nothing documents.
 XWIIMOTE_EEPROM_HEAD = bytes.fromhex(
     "88858b8b8a973f308c39cd"  # 0x00 IR block (checksum valid, PROTOCOL §1.6)
