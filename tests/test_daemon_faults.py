@@ -134,3 +134,32 @@ def test_status_of_a_looped_replay_restarts_with_each_pass() -> None:
     assert len(links_seen) > 2 * len(config.controllers.slots)
     assert rows and all(r.reports_per_s > 50 for r in rows), [r.reports_per_s for r in rows]
     assert all(r.dropped < 0.2 * 100 * 10 for r in rows), [r.dropped for r in rows]
+
+
+def test_a_paced_replay_puts_report_arrivals_on_the_monotonic_clock() -> None:
+    """Replayed on the real clock, a report recorded at t arrives at the pass's start + t, so
+    the daemon can measure a replay's report-to-publish latency as it does live; as fast as
+    possible there is no such clock and the frames keep recording time."""
+    import time
+
+    from daemon_support import RECORDING
+
+    from wiimocapd.daemon import SourceSpec, open_source
+
+    config = parse_config({})
+    with structlog.testing.capture_logs() as logs:
+        paced = open_source(SourceSpec(replay=str(RECORDING)), config)
+        ages = []
+        for i, frame in enumerate(paced.frames):
+            if frame.t_newest is not None:
+                ages.append(time.monotonic() - frame.t_newest)
+            if i == 11:
+                break
+        fast = open_source(SourceSpec(replay=str(RECORDING), fast=True), config)
+        first = next(f for f in fast.frames if f.t_newest is not None)
+    assert paced.monotonic and not fast.monotonic
+    # the newest report of a tick arrived within the period before it (plus scheduling slack)
+    assert ages and all(0.0 <= a < 0.1 for a in ages), ages
+    assert 0.0 <= first.t_newest <= first.t  # recording time
+    starts = [e for e in logs if e["event"] == "replay_pass_started"]
+    assert len(starts) == 1 and starts[0]["t"] == 0.0

@@ -49,7 +49,7 @@ def test_unit_passes_systemd_analyze_verify(tmp_path: Path) -> None:
     assert "wiimocapd.service" not in out, out  # no warnings about our unit either
 
 
-def test_unit_exposure_is_at_most_3(tmp_path: Path) -> None:
+def test_unit_exposure_is_at_most_1_5(tmp_path: Path) -> None:
     exe = systemd_analyze()
     proc = subprocess.run([exe, "security", "--offline=yes", "--no-pager",
                            str(runnable_copy(tmp_path))], capture_output=True, text=True,
@@ -57,7 +57,7 @@ def test_unit_exposure_is_at_most_3(tmp_path: Path) -> None:
     m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", proc.stdout + proc.stderr)
     if m is None:
         pytest.skip(f"systemd-analyze security --offline unsupported: {proc.stderr.strip()[:200]}")
-    assert float(m[1]) <= 3.0, proc.stdout
+    assert float(m[1]) <= 1.5, proc.stdout
 
 
 def test_unit_essentials() -> None:
@@ -72,14 +72,12 @@ def test_unit_essentials() -> None:
     for key, value in [("ProtectSystem", "strict"), ("ProtectHome", "yes"), ("PrivateTmp", "yes"),
                        ("NoNewPrivileges", "yes"), ("CapabilityBoundingSet", ""),
                        ("AmbientCapabilities", ""),
-                       # numba's compiled model step needs executable pages (systemd/README.md)
-                       ("MemoryDenyWriteExecute", "no"), ("CacheDirectory", "wiimocapd"),
+                       ("MemoryDenyWriteExecute", "yes"),
                        ("IPAddressDeny", "any"), ("IPAddressAllow", "localhost"),
                        ("UMask", "0077"), ("RuntimeDirectory", "wiimocapd"),
                        ("StateDirectory", "wiimocapd"), ("ConfigurationDirectory", "wiimocapd")]:
         assert s[key] == [value], key
     assert s["RestrictAddressFamilies"] == ["AF_UNIX AF_INET AF_INET6 AF_NETLINK"]
-    assert "NUMBA_CACHE_DIR=/var/cache/wiimocapd" in s["Environment"]
     assert "@system-service" in s["SystemCallFilter"]
 
 
@@ -112,3 +110,38 @@ def test_modprobe_file_blacklists_the_kernel_driver() -> None:
     lines = [ln for ln in (SYSTEMD / "wiimocapd-modprobe.conf").read_text().splitlines()
              if ln and not ln.startswith("#")]
     assert lines == ["blacklist hid_wiimote"]
+
+
+_UNDER_MDWE = """
+import ctypes, sys
+# PR_SET_MDWE(PR_MDWE_REFUSE_EXEC_GAIN): what systemd's MemoryDenyWriteExecute=yes enforces
+if ctypes.CDLL(None, use_errno=True).prctl(65, 1, 0, 0, 0) != 0:
+    print("MDWE unsupported")
+    sys.exit(0)
+from wiimocapd.cli import main
+rc = main(sys.argv[1:])
+print("rc", rc)
+sys.exit(rc)
+"""
+
+
+def test_daemon_runs_the_default_model_without_writable_executable_memory(tmp_path: Path) -> None:
+    """The unit's MemoryDenyWriteExecute=yes holds: the daemon loads the bundled default model
+    and streams a recording with the kernel refusing any page that becomes executable (no JIT
+    anywhere on its path)."""
+    import sys
+
+    root = SYSTEMD.parent
+    proc = subprocess.run(
+        [sys.executable, "-c", _UNDER_MDWE, "--log-json", "run", "--replay",
+         str(root / "fixtures" / "demo.hid"), "--fast", "--seconds", "2", "--model",
+         str(root / "fixtures" / "default-model.npz"), "--pub", f"ipc://{tmp_path}/pose.sock"],
+        capture_output=True, text=True, timeout=120, check=False, cwd=root)
+    if "MDWE unsupported" in proc.stdout:
+        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stderr.splitlines()
+    stopped = [ln for ln in lines if '"daemon_stopped"' in ln]
+    assert stopped and '"seq": 120' in stopped[0], proc.stderr[-2000:]
+    # nothing fell back or failed on the way (journald priorities: 6 info, 7 debug)
+    assert all(ln.startswith(("<6>", "<7>")) for ln in lines), proc.stderr[-2000:]

@@ -14,11 +14,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from wiimocapd.database import Database, build_from_bvh  # noqa: E402
-from wiimocapd.model.pose_models import frame_kernel  # noqa: E402
 from wiimocapd.model.runtime import PoseModel, train_model  # noqa: E402
 
 
-def step_times(model, X: np.ndarray, repeat: int = 1) -> np.ndarray:
+def step_times(model, X: np.ndarray, repeat: int = 1,
+               clock=time.perf_counter) -> np.ndarray:
+    """Live step durations (ms) by ``clock``: wall time, or ``time.thread_time`` for the CPU
+    time of this thread alone (what other processes on a shared host do not inflate)."""
     st = model.stream()
     av = np.ones(model.n_sensors, bool)
     out = []
@@ -26,9 +28,9 @@ def step_times(model, X: np.ndarray, repeat: int = 1) -> np.ndarray:
         st.reset()
         for x in X:
             a = x.reshape(-1, 3)
-            t0 = time.perf_counter()
+            t0 = clock()
             st.step(a, av)
-            out.append(time.perf_counter() - t0)
+            out.append(clock() - t0)
     return 1000.0 * np.asarray(out[50:])  # ms, without the first warm-up frames
 
 
@@ -81,10 +83,19 @@ def main() -> int:
                     help="scaling table: times each model's steps this many times, in turns")
     ap.add_argument("--no-augmented", action="store_true",
                     help="skip training the default configuration (mirror + tempo clips)")
+    ap.add_argument("--model", metavar="MODEL.npz",
+                    help="only time this trained model's live step on --recording (no "
+                         "training, no ../shared), e.g. fixtures/default-model.npz")
+    ap.add_argument("--recording", metavar="REC.hid", default=str(ROOT / "fixtures" / "demo.hid"),
+                    help="with --model: the frames to step through (default fixtures/demo.hid)")
+    ap.add_argument("--passes", type=int, default=20,
+                    help="with --model: times over the recording (default 20)")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"host speed: 10 M pure-Python additions in {host_speed_s():.2f} s (best of 3; "
           "compare runs by it)")
+    if a.model:
+        return time_trained(Path(a.model), Path(a.recording), a.passes)
     if a.database:
         db = Database.load(a.database)
         print(f"database: {a.database} (prebuilt, {db.n_frames} frames, {len(db.clips)} clips)")
@@ -95,12 +106,8 @@ def main() -> int:
         print(f"database: synthesised {len(paths)} clips, {db.n_frames} frames in "
               f"{time.monotonic() - t:.1f} s (simulated controllers + capture pipeline)")
     Xq = np.asarray(db.sensors_g[: min(3000, db.n_frames)], dtype=np.float64)
-    kernel, why = frame_kernel()
     print("\nstep = the live StreamingEstimator.step (window, predict, causal low-pass, decode to "
-          "unit quaternions);\npredict = the method's forward pass alone on one window; neural "
-          "models (limbheads, limbnet) through "
-          + ("the compiled one-frame kernel (wiimocapd/model/frame_kernel.py)" if kernel else
-             f"numpy: the compiled kernel is unavailable ({why})") + "\n")
+          "unit quaternions);\npredict = the method's forward pass alone on one window (numpy)\n")
     print("| method | train s (all clips) | predict p50 ms | predict p99 ms | step p50 ms "
           "| step p99 ms | batch frames/s |")
     print("|---|---|---|---|---|---|---|")
@@ -120,11 +127,10 @@ def main() -> int:
               flush=True)
     for m, model in models.items():
         bank = getattr(model._method, "_bank", None)
-        if bank is not None and bank.live_nbytes:
+        if bank is not None:
             f32 = sum(a.nbytes for st in bank.stacks for a in (st[2], st[3], *st[4], *st[5]))
-            print(f"{m}: weights {(f32 + bank.Wo.nbytes) / 1e6:.2f} MB as the float32 batch bank, "
-                  f"{bank.live_nbytes / 1e6:.2f} MB as the kernel's 16-bit program (a frame reads "
-                  f"the rows of its nonzero inputs only)")
+            print(f"{m}: weights {(f32 + bank.Wo.nbytes) / 1e6:.2f} MB (float32), all read "
+                  f"by every frame")
     if not a.no_augmented:
         # the default configuration: every clip, its mirror image and two tempo variants
         paths = sorted(Path(a.mocap).glob("*.bvh"))
@@ -168,6 +174,30 @@ def main() -> int:
             print(f"| {m} | {f}x | {n} | {tt:.1f}{' (above)' if f == 1 and m in models else ''} | "
                   f"{np.percentile(st, 50):.4f} | {np.percentile(st, 99):.4f} | "
                   f"{model_size(model)} |", flush=True)
+    return 0
+
+
+def time_trained(path: Path, recording: Path, passes: int) -> int:
+    """The live step and the forward pass of a trained model, frame by frame over the
+    recording's frames (replayed through the capture pipeline), ``passes`` times."""
+    from wiimocapd.model.runtime import load_pose_model
+    from wiimocapd.sensors.sync_take import replay_frames
+    from wiimocapd.transports.recording import read_recording
+
+    model = load_pose_model(path)
+    frames = replay_frames(read_recording(recording), model.layout)
+    X = np.stack([f.accel_g for f in frames]).reshape(len(frames), -1)
+    st = step_times(model, X, repeat=passes)
+    cpu = step_times(model, X, repeat=passes, clock=time.thread_time)
+    pt = np.concatenate([predict_times(model, X) for _ in range(passes)])
+    print(f"\n{model.method} ({path.name}) on {recording.name}: {len(frames)} frames x {passes} "
+          f"passes, one thread, numpy")
+    print("| what | p50 ms | p99 ms | max ms |\n|---|---|---|---|")
+    for name, t in (("live step (window, predict, causal filter, decode), wall", st),
+                    ("the same, CPU time of the thread", cpu),
+                    ("forward pass alone, wall", pt)):
+        print(f"| {name} | {np.percentile(t, 50):.4f} | {np.percentile(t, 99):.4f} "
+              f"| {t.max():.3f} |")
     return 0
 
 

@@ -220,8 +220,10 @@ class SourceSpec:
 class FrameSource:
     """A built capture pipeline: frames to consume, its links (for ``status``), a closer.
 
-    ``monotonic`` says whether frame and sample times are ``time.monotonic()`` (live) and can
-    be compared with the tick thread's clock for latency.
+    ``monotonic`` says whether the frames' ``t_newest`` (arrival of the newest sample) is on
+    ``time.monotonic()``, the tick thread's clock, so the latency from a report's arrival to
+    its pose's publication can be measured: live, and in a paced replay, whose recorded
+    arrivals happen at the pass's start plus their recording time.
     """
 
     kind: str
@@ -232,18 +234,40 @@ class FrameSource:
     sims: list[Any] = field(default_factory=list)
 
 
+class _PassClock(MonotonicClock):
+    """The monotonic clock pacing one replay pass. Its first reading is the pass's start, which
+    ``run_timeline`` takes as recording time 0, so a report recorded at ``t`` arrives at
+    ``start + t`` on the monotonic clock."""
+
+    def __init__(self) -> None:
+        self.start: float | None = None
+
+    def now(self) -> float:
+        t = super().now()
+        if self.start is None:
+            self.start = t
+        return t
+
+
 def _replay_frames(recording: Recording, config: Config, fast: bool, loop: bool,
                    links: list[ControllerLink]) -> Iterator[SensorFrame]:
     """Frames of a recording, again and again with ``loop``; ``t`` keeps growing across passes
-    (each pass is offset by the previous pass's last tick), so clients see one timeline."""
+    (each pass is offset by the previous pass's last tick), so clients see one timeline. Paced,
+    ``t_newest`` is on the monotonic clock (:class:`FrameSource`)."""
     offset = 0.0
     while True:
-        run = sources.replay_run(recording, fast=fast, config=config,
-                                 pace=None if fast else MonotonicClock())
+        pace = None if fast else _PassClock()
+        run = sources.replay_run(recording, fast=fast, config=config, pace=pace)
         links[:] = run.links
         last = None
         for frame in run.frames:
+            if last is None and pace is not None and pace.start is not None:
+                # where recording time 0 of this pass is on the monotonic clock (bench-daemon)
+                log.info("replay_pass_started", t=round(offset, 6),
+                         start_monotonic_s=round(pace.start, 6))
             last = frame
+            if pace is not None and pace.start is not None and frame.t_newest is not None:
+                frame = dataclasses.replace(frame, t_newest=pace.start + frame.t_newest)
             yield frame if offset == 0.0 else dataclasses.replace(frame, t=frame.t + offset)
         if not loop:
             return
@@ -260,7 +284,7 @@ def open_source(spec: SourceSpec, config: Config) -> FrameSource:
         recording = read_recording(spec.replay)
         links: list[ControllerLink] = []
         frames = _replay_frames(recording, config, spec.fast, spec.loop, links)
-        return FrameSource("replay", links, frames)
+        return FrameSource("replay", links, frames, monotonic=not spec.fast)
     buffer = SnapshotBuffer(names)
     clock = MonotonicClock()
     if spec.simulate:
@@ -618,10 +642,6 @@ class Daemon:
                      joints=len(self.fitted.skeleton["joints"]),
                      rate_hz=self.config.capture.rate_hz, sensors=list(self.names),
                      smoothing=self.config.smoothing.filter)
-            why = getattr(self.fitted.model, "frame_kernel_missing", "")
-            if why:
-                log.warning("frame_kernel_unavailable", reason=why,
-                            effect="neural models run through numpy, ~1.7x slower per frame")
             for frame in self.source.frames:
                 if self.stop_event.is_set():
                     break

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ from wiimocapd.model import metrics
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.jointset import JOINTS_18
 from wiimocapd.skeleton.kinematics import Skeleton
+
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 
 
 def _skeleton() -> Skeleton:
@@ -64,18 +68,20 @@ def test_eq4_wraps_angles():
 
 
 def test_lag_of_a_delayed_estimate():
+    # the held first (last) frames make the correlation slightly asymmetric: 0.5 ms of bias
     q = _motion(n=400)
     late = np.concatenate([np.repeat(q[:1], 6, axis=0), q[:-6]])  # 6 frames = 100 ms late
-    assert metrics.lag_ms(late, q) == pytest.approx(100.0)
+    assert metrics.lag_ms(late, q) == pytest.approx(100.0, abs=1.0)
     early = np.concatenate([q[6:], np.repeat(q[-1:], 6, axis=0)])
-    assert metrics.lag_ms(early, q) == pytest.approx(-100.0)
+    assert metrics.lag_ms(early, q) == pytest.approx(-100.0, abs=1.0)
 
 
 def test_lag_is_the_correlation_peak_nearest_zero():
     """Periodic motion (a gait) correlates again a cycle later, and that peak can be the
     higher one: here the estimate is a mix of the motion 3 frames late and, stronger, 27 frames
-    late; the reported lag is the nearer peak, 50 ms, not 450 ms. A peak under half the
-    highest is not a lag (a 20 % echo 2 frames early); a constant estimate has none."""
+    late; the reported lag is the nearer peak, ~50 ms (the flank of the stronger peak pulls the
+    interpolated maximum 2 ms towards it), not 450 ms. A peak under half the highest is not a
+    lag (a 20 % echo 2 frames early); a constant estimate has none."""
     rng = np.random.default_rng(1)
     kernel = np.hanning(15)
     ang = np.stack([np.convolve(rng.normal(size=720), kernel, "same") for _ in range(18)], 1)
@@ -86,9 +92,9 @@ def test_lag_is_the_correlation_peak_nearest_zero():
                                     ang[100 - delay:700 - delay])
 
     est = quat.exp(0.6 * quat.log(motion(3)) + 1.0 * quat.log(motion(27)))
-    assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0)
+    assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0, abs=2.5)
     echo = quat.exp(1.0 * quat.log(motion(20)) + 0.2 * quat.log(motion(-2)))
-    assert metrics.lag_ms(echo, motion(0)) == pytest.approx(1000.0 * 20 / 60)
+    assert metrics.lag_ms(echo, motion(0)) == pytest.approx(1000.0 * 20 / 60, abs=1.0)
     assert np.isnan(metrics.lag_ms(np.repeat(motion(0)[:1], 600, axis=0), motion(0)))
     assert metrics.lag_ms(motion(0), motion(0)) == 0.0
 
@@ -104,3 +110,42 @@ def test_summarise_is_frame_weighted():
             {k: 4.0 for k in metrics.METRIC_KEYS} | {"frames": 30}]
     s = metrics.summarise(rows)
     assert s["frames"] == 40 and s["angle_err_deg"] == pytest.approx(3.25)
+
+
+def _delayed(q: np.ndarray, frames: float) -> np.ndarray:
+    """``q`` played ``frames`` frames late (a fraction: slerp between frames), the first held."""
+    src = np.clip(np.arange(len(q)) - frames, 0, len(q) - 1)
+    i0 = np.floor(src).astype(int)
+    i1 = np.minimum(i0 + 1, len(q) - 1)
+    return quat.slerp(q[i0], q[i1], np.broadcast_to((src - i0)[:, None], q.shape[:2]))
+
+
+@pytest.mark.parametrize("delay_ms", [50.0, 25.0, 40.0, -50.0, 0.0])
+def test_lag_reads_a_known_delay_of_real_motion(delay_ms):
+    """The known-delay check on recorded human motion (the demo clip: a walk, periodic, so
+    the correlation peaks again half a cycle on): the poses played ``delay_ms`` late read
+    ``delay_ms`` within 1 ms, a 17th of a frame, also between frames (25, 40 ms) and early."""
+    from wiimocapd.sensors.takes import load_take
+
+    gt = load_take(FIXTURES / "demo.gt.bvh").pose.local_rotations
+    est = _delayed(gt, delay_ms * 60.0 / 1000.0)
+    assert metrics.lag_ms(est, gt) == pytest.approx(delay_ms, abs=1.0)
+
+
+def test_lag_of_a_delayed_noisy_estimate_is_the_delay():
+    """An estimate is not a copy: 50 ms late with a smooth error of ~9° per joint (the size of
+    a model's) and a constant bias, it still reads 50 ms (within 2 ms); at 0 ms it reads 0."""
+    from wiimocapd.sensors.takes import load_take
+
+    gt = load_take(FIXTURES / "demo.gt.bvh").pose.local_rotations
+    rng = np.random.default_rng(3)
+    kernel = np.hanning(9) / np.hanning(9).sum()
+    err = np.stack([np.convolve(rng.normal(size=len(gt)), kernel, "same")
+                    for _ in range(18 * 3)], 1).reshape(len(gt), 18, 3)
+    err *= np.radians(9.0) / np.linalg.norm(err, axis=-1).mean()
+    bias = quat.from_axis_angle([0.0, 0.0, 1.0], np.radians(5.0))
+    for delay_ms in (50.0, 0.0):
+        est = quat.multiply(quat.multiply(_delayed(gt, delay_ms * 0.06), quat.exp(err)),
+                            bias)
+        assert np.degrees(quat.geodesic_angle(est, _delayed(gt, delay_ms * 0.06))).mean() > 8
+        assert metrics.lag_ms(est, gt) == pytest.approx(delay_ms, abs=2.0)

@@ -1,4 +1,4 @@
-"""The inference bank, the joint loss and the one-frame fast paths: each agrees with the plain
+"""The inference bank, the joint loss and the one-frame paths: each agrees with the plain
 computation it replaces."""
 
 from __future__ import annotations
@@ -8,7 +8,6 @@ import pytest
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
-from wiimocapd.model import pose_models
 from wiimocapd.model.pose_models import _MLP, _fixed16, _NetBank, _sensor_augment
 
 
@@ -44,8 +43,6 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
         Xu = X if src is None else X[:, src]
         want[:, cols] += _forward(Ws, bs, Xu.astype(np.float64))
     bank = _NetBank(n_in, np.full(n_out, 0.5), units)
-    # numba is a dependency: here the one-frame checks below run the compiled kernel
-    assert bank.kernel_why == "" and bank.live_nbytes > 0, bank.kernel_why
     assert len(bank.stacks) == 2  # the wide ones, the narrow ones
     # only real weights: no zero blocks in the hidden layers
     assert sum(w.size for st in bank.stacks for w in st[4]) == 2 * 16 * 16 + 3 * 8 * 8
@@ -53,8 +50,7 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     np.testing.assert_allclose(got, want, atol=2e-5)
     one = np.concatenate([bank(X[i:i + 1]) for i in range(5)])
     np.testing.assert_allclose(one, got[:5], atol=1e-6)
-    # the compiled one-frame kernel: the same, also with zero inputs (skipped rows), missing
-    # sensors zeroed and a row of zeros
+    # the live step: the same, also with zero inputs, missing sensors zeroed and a row of zeros
     Xz = X[:8].copy()
     Xz[1, ::2] = 0.0
     Xz[2, 14:20] = 0.0
@@ -101,26 +97,6 @@ def test_bank_refuses_networks_of_different_depth():
         _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, 4]))])
     with pytest.raises(ModelError, match="outside the row"):
         _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, -1]))])
-
-
-def test_a_kernel_that_fails_to_compile_falls_back_to_numpy(monkeypatch):
-    """Any failure building or compiling the program (another numba, a damaged cache) leaves
-    the bank on the numpy path with the reason, instead of failing the model's load."""
-    class Broken:
-        GATHER, DENSE, OUTPUT, ROW = 0, 1, 2, 11
-
-        @staticmethod
-        def run(*args):
-            raise TypeError("no matching definition")
-
-    monkeypatch.setattr(pose_models, "frame_kernel", lambda: (Broken, ""))
-    rng = np.random.default_rng(4)
-    Ws, bs = _net(rng, [6, 8, 3])
-    bank = _NetBank(6, np.zeros(3), [(Ws, bs, np.arange(3), None)])
-    assert "TypeError" in bank.kernel_why and bank.live_nbytes == 0
-    x = rng.normal(0, 1, 6).astype(np.float32)
-    np.testing.assert_allclose(bank.one(x), _forward(Ws, bs, x[None].astype(np.float64))[0],
-                               atol=2e-5)
 
 
 def test_joint_loss_fits_the_conditional_median_not_the_mean():
@@ -192,39 +168,3 @@ def test_session_augmentation_rotates_each_strap_once_per_window():
     cos = np.einsum("nlsk,lsk->nls", back, orig) / np.linalg.norm(orig, axis=-1) ** 2
     ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     assert 2.0 < ang.mean() < 12.0  # ~10° rms rotation, seen as the angle of each vector
-
-
-_NO_EXEC_MEMORY = """
-import ctypes, sys
-import numpy as np
-# PR_SET_MDWE(PR_MDWE_REFUSE_EXEC_GAIN): what systemd's MemoryDenyWriteExecute=yes enforces
-if ctypes.CDLL(None, use_errno=True).prctl(65, 1, 0, 0, 0) != 0:
-    print("MDWE unsupported")
-    sys.exit(0)
-from wiimocapd.model.pose_models import _NetBank, frame_kernel
-kernel, why = frame_kernel()
-assert kernel is None and "executable memory" in why, why
-rng = np.random.default_rng(0)
-Ws = [rng.normal(0, 0.3, (6, 8)), rng.normal(0, 0.3, (8, 3))]
-bs = [rng.normal(0, 0.1, 8), rng.normal(0, 0.1, 3)]
-bank = _NetBank(6, np.zeros(3), [(Ws, bs, np.arange(3), None)])
-assert bank.kernel_why == why and bank.live_nbytes == 0
-x = rng.normal(0, 1, 6).astype(np.float32)
-want = np.maximum(x @ Ws[0] + bs[0], 0) @ Ws[1] + bs[1]
-np.testing.assert_allclose(bank.one(x), want, atol=1e-3)
-print("fell back")
-"""
-
-
-def test_without_executable_memory_the_bank_runs_through_numpy():
-    """Under systemd's MemoryDenyWriteExecute=yes numba cannot load: the bank says why and
-    computes the same outputs through numpy instead of failing."""
-    import subprocess
-    import sys
-
-    proc = subprocess.run([sys.executable, "-c", _NO_EXEC_MEMORY], capture_output=True,
-                          text=True, timeout=120, check=False)
-    assert proc.returncode == 0, proc.stderr
-    if "MDWE unsupported" in proc.stdout:
-        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
-    assert "fell back" in proc.stdout

@@ -260,14 +260,6 @@ def test_limbheads_prior_per_joint_pulls_each_joint_towards_the_mean_pose(db, tm
     rest = np.setdiff1d(np.arange(base.shape[1]), np.r_[hips, neck])
     np.testing.assert_allclose(pulled[:, rest], base[:, rest], atol=tol)
     assert np.abs(base[:, neck] - mean[neck]).max() > 1e-3  # the pull really moves it
-    # the live step's compiled kernel computes the same pulled bank (a joint at weight 1 has
-    # all-zero output weights)
-    bank = m._method._bank
-    assert bank.kernel_why == "", bank.kernel_why
-    rows = np.random.default_rng(0).normal(0, 1, (4, m._method.nets_[0].Ws[0].shape[0]))
-    rows = np.maximum(rows, 0.0).astype(np.float32)
-    for row, want in zip(rows, bank(rows)):
-        np.testing.assert_allclose(bank.one(row), want, atol=1e-5)
     m.save(tmp_path / "new.npz")
     np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
                                   m.predict(X))
@@ -325,13 +317,3 @@ def test_negative_cutoffs_in_old_files_still_mean_no_smoothing(db, tmp_path):
     X = db.sensors_g[db.clip_frames(0)]
     for smooth in ("offline", "causal"):
         np.testing.assert_array_equal(old.predict(X, smooth=smooth), m.predict(X, smooth="none"))
-
-
-def test_frame_kernel_missing_says_why_only_for_models_with_networks(model, monkeypatch):
-    """What the daemon logs as frame_kernel_unavailable: "" while the neural models' step is
-    compiled and for methods without networks; the bank's reason otherwise."""
-    assert model.frame_kernel_missing == ""
-    bank = getattr(model._method, "_bank", None)
-    if bank is not None:
-        monkeypatch.setattr(bank, "kernel_why", "PermissionError: no executable memory")
-        assert "executable memory" in model.frame_kernel_missing

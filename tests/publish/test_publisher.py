@@ -229,3 +229,35 @@ def test_client_allow_list_file(tmp_path: Path) -> None:
         load_curve_public_keys(tmp_path / "bad.keys")
     with pytest.raises(ConfigError, match="needs curve_secret_key"):
         ZmqPublisher(["tcp://127.0.0.1:*"], curve_client_keys=[a])
+
+
+def test_the_python_client_needs_only_pyzmq_and_msgpack() -> None:
+    """A game or tool that only subscribes installs pyzmq and msgpack: the client side of the
+    package imports and receives with numpy, scipy, structlog and hidapi unavailable."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+for name in ("numpy", "scipy", "structlog", "hid", "numba"):
+    sys.modules[name] = None  # any import of them raises ImportError
+import zmq
+from wiimocapd.publish import wire
+from wiimocapd.publish.publisher import Subscriber, ZmqPublisher, subscribe
+pose = wire.pose_message(seq=0, t=0.0, t_pub=0.0, joints_version=1, quat=[[1.0, 0, 0, 0]] * 18,
+                         fresh=[True] * 8)
+ctx = zmq.Context()
+with ZmqPublisher(["inproc://client-only"], context=ctx) as pub, \
+        Subscriber("inproc://client-only", ["pose"], context=ctx) as sub:
+    assert callable(subscribe)
+    for _ in range(50):
+        pub.publish("pose", pose)
+        got = sub.recv(timeout_s=0.1)
+        if got is not None:
+            break
+    print(got[0], got[1]["seq"])
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["pose", "0"]

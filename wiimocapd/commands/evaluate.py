@@ -8,7 +8,10 @@ Recordings (--hid) are paired with the ground-truth clips (--bvh, e.g. the CLIP.
 --offset auto, or given in seconds. Metrics per clip and overall (see wiimocapd.model.metrics):
 frames, angle_err_deg (mean local geodesic joint angle error, root without heading),
 rms_eq4_rad (the paper's Eq. 4 over ZXY Euler angles, wrapped), pos_err_cm (root-aligned, heading
-from ground truth), jitter_ratio, lag_ms, predict_ms_p50/p99 (streaming step time).
+from ground truth), jitter_ratio, lag_ms (how far the poses trail the motion, docs/model.md),
+predict_ms_p50/p99 (streaming step time). ``--smooth causal`` evaluates the live path itself:
+the streaming estimator's output frame by frame, what the daemon publishes with the model's
+own filter.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="recording minus mocap time: from the recording's comment (default), "
                         "'auto' (fist strikes) or a number")
     p.add_argument("--smooth", default="offline", choices=["offline", "causal", "none"],
-                   help="smoothing of the estimate (default offline = zero-phase)")
+                   help="smoothing of the estimate (default offline = zero-phase; causal = "
+                        "the live stream, frame by frame)")
     p.add_argument("--drop-sensors", metavar="NAME,...",
                    help="treat these sensors as unavailable throughout (missing-sensor test)")
     p.add_argument("--name", help="label for the table header")
@@ -88,15 +92,16 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
                             np.stack([f.ticks_since_fresh for f in frames]))
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
-    est_all = model.predict(X, av, smooth=smooth)
-    # streaming step timing (the live path), on the same frames
+    # the live path frame by frame (timed); with --smooth causal its output is the estimate
     st = model.stream()
     times = np.empty(len(frames))
+    live = np.empty((len(frames), len(model.joint_names), 4))
     for i in range(len(frames)):
         a = X[i].reshape(-1, 3)
         t0 = time.perf_counter()
-        st.step(a, av[i])
+        live[i] = st.step(a, av[i]).quat
         times[i] = time.perf_counter() - t0
+    est_all = live if smooth == "causal" else model.predict(X, av, smooth=smooth)
     rate = 60.0
     ticks = np.rint((np.arange(take.n_frames) / rate + off) * rate).astype(int) - 1
     ok = (ticks >= 0) & (ticks < len(frames))

@@ -17,11 +17,13 @@ Conventions (all documented in the eval output):
   = the ground truth's heading composed with the estimated tilt (heading taken from ground truth).
 - ``jitter_ratio``: mean jerk magnitude (third difference x rate^3) of those root-aligned joint
   positions, estimate / ground truth (1 = as smooth as the mocap).
-- ``lag_ms``: the delay (ms, positive = estimate late) at the peak nearest zero (of those at
-  least half the highest) of the normalised cross-correlation (Pearson, over the overlap) of
-  all joints' mean-removed rotation-vector trajectories (``log(ref* q)`` per joint,
-  54 signals), searched over +-0.5 s (the nearest peak, not the highest: a gait cycle later
-  the correlation peaks again); NaN for an estimate that hardly moves (the mean pose).
+- ``lag_ms``: how far the estimate trails the motion, ms (positive = late): the delay at the
+  peak nearest zero (of those at least half the highest) of the normalised cross-correlation
+  (Pearson, over the overlap) of all joints' mean-removed rotation-vector trajectories
+  (``log(ref* q)`` per joint, 54 signals), searched over +-0.5 s and refined below a frame by
+  a parabola through the peak; NaN for an estimate that hardly moves (the mean pose). Both
+  trajectories are on the capture clock: the pose of the frame at tick t against the mocap
+  at t (see docs/model.md, "lag_ms").
 """
 
 from __future__ import annotations
@@ -96,25 +98,33 @@ def jitter_ratio(skeleton: Skeleton, est: NDArray[np.float64], gt: NDArray[np.fl
     return float(je / jg) if jg > 0 else float("nan")
 
 
+def _motion_signals(q: NDArray[np.float64], ref: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, 3J) rotation vectors ``log(ref* q)`` of every joint (root tilt only), mean-removed."""
+    s = quat.log(quat.multiply(quat.conjugate(ref)[None], _tilt(q))).reshape(len(q), -1)
+    return s - s.mean(axis=0)
+
+
 def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 60.0,
            max_lag_s: float = 0.5) -> float:
-    """Cross-correlation delay of the estimate behind the ground truth (ms): of the correlation
-    peaks at least half as high as the highest, the one nearest zero lag. Periodic motion
-    (walking, running) correlates again a cycle or half a cycle later, and that peak can be
-    higher than the real one. NaN when the estimate hardly moves (rms motion under a tenth of
-    the mocap's, e.g. the mean pose) or never correlates positively with the motion."""
-    g, e = _tilt(gt), _tilt(est)
-    ref = quat.mean_quaternion(g, axis=0)
-    sg = quat.log(quat.multiply(quat.conjugate(ref)[None], g)).reshape(len(g), -1)
-    se = quat.log(quat.multiply(quat.conjugate(ref)[None], e)).reshape(len(e), -1)
-    sg = sg - sg.mean(axis=0)
-    se = se - se.mean(axis=0)
-    n = len(g)
+    """How far the estimate trails the motion (ms, positive = late; docs/model.md, "lag_ms").
+
+    The delay that best aligns the estimated with the true joint trajectories: the normalised
+    cross-correlation (Pearson over the overlap) of all joints' mean-removed rotation vectors
+    (relative to the mocap's mean pose, root tilt only) at every whole-frame delay within
+    ``max_lag_s``; of its peaks at least half as high as the highest, the one nearest zero
+    (walking correlates again a cycle or half a cycle later, and that peak can be higher);
+    refined to a fraction of a frame by the parabola through the peak and its two neighbours.
+    NaN when the estimate hardly moves (rms motion under a tenth of the mocap's, e.g. the
+    mean pose) or never correlates positively with the motion."""
+    est = np.asarray(est, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    ref = quat.mean_quaternion(_tilt(gt), axis=0)
+    sg, se = _motion_signals(gt, ref), _motion_signals(est, ref)
+    n = len(sg)
     m = min(int(round(max_lag_s * rate_hz)), n - 2)
     if m < 1:
         return 0.0
     eg = float(np.mean(sg * sg))
-    # an estimate that moves less than a tenth of the motion (rms) has no lag to speak of
     if not (eg > 1e-12 and np.mean(se * se) > 1e-2 * eg):
         return float("nan")
     lags = np.arange(-m, m + 1)
@@ -131,8 +141,13 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     inner = np.arange(1, len(c) - 1)
     peaks = inner[(c[inner] >= c[inner - 1]) & (c[inner] >= c[inner + 1])
                   & (c[inner] >= 0.5 * top)]
-    best = peaks[np.argmin(np.abs(lags[peaks]))] if len(peaks) else int(np.argmax(c))
-    return float(1000.0 * lags[best] / rate_hz)
+    best = int(peaks[np.argmin(np.abs(lags[peaks]))]) if len(peaks) else int(np.argmax(c))
+    frac = 0.0
+    if 0 < best < len(c) - 1:
+        curv = c[best - 1] - 2.0 * c[best] + c[best + 1]
+        if curv < 0.0:
+            frac = float(np.clip(0.5 * (c[best - 1] - c[best + 1]) / curv, -0.5, 0.5))
+    return float(1000.0 * (lags[best] + frac) / rate_hz)
 
 
 def clip_metrics(skeleton: Skeleton, est: NDArray[np.float64], gt: NDArray[np.float64],

@@ -522,23 +522,6 @@ class _MLP:
         return h @ self.Ws[-1] + self.bs[-1]
 
 
-_FRAME_KERNEL: list[tuple[Any, str]] = []
-
-
-def frame_kernel() -> tuple[Any, str]:
-    """The compiled one-frame kernel (module `frame_kernel`) and "", or None and why it is
-    unavailable: numba missing, or no executable memory for its machine code (systemd's
-    ``MemoryDenyWriteExecute=yes``, SELinux's execmem). Without it the neural models run the
-    same weights through numpy, ~1.7× slower per frame. Looked up once per process."""
-    if not _FRAME_KERNEL:
-        try:
-            from wiimocapd.model import frame_kernel as K
-            _FRAME_KERNEL.append((K, ""))
-        except (ImportError, OSError) as e:
-            _FRAME_KERNEL.append((None, f"{type(e).__name__}: {e}"))
-    return _FRAME_KERNEL[0]
-
-
 def _fixed16(W: NDArray[np.float64]) -> tuple[NDArray[np.int16], NDArray[np.float32]]:
     """``W`` (a, b) as int16 with one float32 scale per row: ``W ~ q * scale[:, None]``, each
     row's largest weight at ±32767, so a weight is off by at most 1/65534 of its row's largest
@@ -548,6 +531,12 @@ def _fixed16(W: NDArray[np.float64]) -> tuple[NDArray[np.int16], NDArray[np.floa
     sc[~(sc >= np.finfo(np.float32).tiny)] = 1.0  # zero (or subnormal-scale) rows: all q = 0
     q = np.clip(np.rint(W / sc[:, None].astype(np.float64)), -32767, 32767)
     return q.astype(np.int16), sc
+
+
+def _on_fixed16_grid(W: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``W`` rounded to its :func:`_fixed16` grid (the product in float32, as stored)."""
+    q, sc = _fixed16(W)
+    return (q.astype(np.float32) * sc[:, None]).astype(np.float64)
 
 
 _Unit = tuple[list[NDArray[np.float64]], list[NDArray[np.float64]],
@@ -565,19 +554,16 @@ class _NetBank:
     stack, its 8 limb networks (each on its own 74 columns, gathered with one ``take``) another.
     A batch is then ~20 numpy calls whatever the ensemble, and only real weights are read. The
     last hidden layers of all stacks meet in one GEMM into the summed output. One frame
-    (:meth:`one`) runs the same layers as a `frame_kernel` program in one compiled call, or
-    through the batch path where the kernel is unavailable (``kernel_why`` says why).
+    (:meth:`one`, the live step) is a batch of one.
     """
 
     def __init__(self, n_in: int, const: NDArray[np.float64], units: list[_Unit]) -> None:
         if len({len(Ws) for Ws, _, _, _ in units}) != 1:
             raise ModelError("networks of one model must have the same number of layers")
         f32 = np.float32
-        # 16-bit fixed-point weights, one scale per row (one input's weights), for both paths:
-        # the one-frame kernel reads half the bytes, and batch and live compute the same model
-        fixed = [[_fixed16(W) for W in Ws] for Ws, _bs, _cols, _src in units]
-        units = [([(q.astype(f32) * sc[:, None]).astype(np.float64) for q, sc in fx], bs, cols, src)
-                 for fx, (_Ws, bs, cols, src) in zip(fixed, units)]
+        # the weights on a 16-bit fixed-point grid, one scale per row (one input's weights)
+        units = [([_on_fixed16_grid(W) for W in Ws], bs, cols, src)
+                 for Ws, bs, cols, src in units]
         groups: dict[tuple[int, ...], list[int]] = {}
         for u, (Ws, _bs, _cols, src) in enumerate(units):
             n_src = -1 if src is None else len(src)
@@ -617,86 +603,11 @@ class _NetBank:
             bo[cols] += bs[-1]
         self.Wo, self.bo = Wo.astype(f32), bo
         self._n_in = n_in
-        self.live_nbytes = 0
-        self._kernel, self.kernel_why = frame_kernel()
-        if self._kernel is not None:
-            try:
-                self._program(n_in, units, fixed, list(groups.values()))
-                self.one(np.zeros(n_in, f32))  # compile now (or load the cache), not live
-            except Exception as e:  # numba that cannot compile it (version, damaged cache)
-                self._kernel, self.live_nbytes = None, 0
-                self.kernel_why = f"compiling the kernel failed: {type(e).__name__}: {e}"
-
-    def _program(self, n_in: int, units: list[_Unit],
-                 fixed: list[list[tuple[NDArray[np.int16], NDArray[np.float32]]]],
-                 members: list[list[int]]) -> None:
-        """The bank as a `frame_kernel` program: the same stacks, one DENSE row per layer
-        (the whole-row first layers as units reading the same row), one OUTPUT row per
-        network into its own output columns, so no zero weight is stored."""
-        K = self._kernel
-        prog: list[list[int]] = []
-        q_parts: list[NDArray[np.int16]] = []
-        s_parts: list[NDArray[np.float32]] = []
-        b_parts: list[NDArray[np.float32]] = []
-        i_parts: list[NDArray[np.int64]] = []
-        size = {"q": 0, "s": 0, "b": 0, "i": 0}
-
-        def put(parts: list[Any], key: str, arrays: list[NDArray[Any]], dtype: Any) -> int:
-            at = size[key]
-            for arr in arrays:
-                parts.append(np.asarray(arr, dtype=dtype).reshape(-1))
-                size[key] += arr.size
-            return at
-
-        def dense(mem: list[int], layer: int, x: int, xs: int, y: int) -> tuple[int, int]:
-            qs = [fixed[u][layer] for u in mem]
-            a, H = qs[0][0].shape
-            prog.append([K.DENSE, len(mem), a, H, put(q_parts, "q", [q for q, _ in qs], np.int16),
-                         put(s_parts, "s", [sc for _, sc in qs], np.float32),
-                         put(b_parts, "b", [units[u][1][layer] for u in mem], np.float32),
-                         x, xs, y, H])
-            return y, H
-
-        top = n_in  # act: the input row, then each stack's gathered input and layers
-        for (src, U, *_), mem in zip(self.stacks, members):
-            if src is None:  # every unit reads the whole row
-                prev, H = dense(mem, 0, 0, 0, top)
-            else:
-                a = len(src) // U
-                prog.append([K.GATHER, put(i_parts, "i", [src], np.int64), U * a, 0, top])
-                prev, H = dense(mem, 0, top, a, top + U * a)
-                top += U * a
-            top += U * H
-            for layer in range(1, len(fixed[mem[0]]) - 1):
-                prev, H = dense(mem, layer, prev, H, top)
-                top += U * H
-            for i, u in enumerate(mem):
-                q, sc = fixed[u][-1]
-                prog.append([K.OUTPUT, H, q.shape[1], put(q_parts, "q", [q], np.int16),
-                             put(s_parts, "s", [sc], np.float32), prev + i * H,
-                             put(i_parts, "i", [units[u][2]], np.int64)])
-        self._prog = np.array([r + [0] * (K.ROW - len(r)) for r in prog], dtype=np.int64)
-        self._q = np.concatenate(q_parts)
-        self._scale = np.concatenate(s_parts)
-        self._bias = np.concatenate(b_parts) if b_parts else np.zeros(0, np.float32)
-        self._index = np.concatenate(i_parts) if i_parts else np.zeros(0, np.int64)
-        self._n_act = top
-        #: bytes the one-frame kernel can read: int16 weights, float32 row scales and biases
-        self.live_nbytes = self._q.nbytes + self._scale.nbytes + self._bias.nbytes
 
     def one(self, x: NDArray[Any]) -> NDArray[np.float64]:
-        """One finite input row (n_in,) -> the output (n_out,): the same as
-        ``self(x[None])[0]`` up to float32 rounding, in one compiled call that skips the weights
-        of zero inputs (`frame_kernel`), or through numpy where the kernel is unavailable. The
-        kernel assumes finite inputs (``fastmath``; callers pass standardised windows with
-        missing sensors at 0)."""
-        if self._kernel is None:
-            return self(np.asarray(x, dtype=np.float32)[None])[0]
-        act = np.empty(self._n_act, dtype=np.float32)
-        act[:self._n_in] = x
-        out = self.bo.copy()
-        self._kernel.run(self._prog, self._q, self._scale, self._bias, self._index, act, out)
-        return out
+        """One input row (n_in,) -> the output (n_out,), the live step: the batch path on a
+        one-row batch, ~20 numpy calls (~0.1 ms for the default model, docs/model.md)."""
+        return self(np.asarray(x, dtype=np.float32)[None])[0]
 
     def __call__(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
         n = len(X)

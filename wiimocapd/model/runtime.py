@@ -112,13 +112,6 @@ class PoseModel:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    @property
-    def frame_kernel_missing(self) -> str:
-        """Why this model's one-frame step runs through numpy instead of the compiled kernel
-        ("" when it is compiled, or when the method has no networks)."""
-        bank = getattr(self._method, "_bank", None)
-        return "" if bank is None else str(bank.kernel_why)
-
     def skeleton(self) -> Skeleton:
         """The joint-set skeleton (metres) the model was trained on, for FK and BVH export."""
         js = self.header["jointset"]
