@@ -120,7 +120,7 @@ class Readers(threading.Thread):
         self.last: list[int | None] = [None] * n
         self.first_t: list[float | None] = [None] * n
         self.last_t: list[float | None] = [None] * n
-        self.kept: list[list[tuple[int, float, list[list[float]]]]] = [[] for _ in range(n)]
+        self.kept: list[list[tuple[int, float, np.ndarray]]] = [[] for _ in range(n)]
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -141,7 +141,9 @@ class Readers(threading.Thread):
                     now = time.monotonic()
                     msg = msgpack.unpackb(body)
                     seq = msg["seq"]
-                    self.kept[i].append((seq, now, msg["quat"]))
+                    # one array, not 18 lists: a million small lists would make the
+                    # collector pause this thread for 100s of ms and delay the receipts
+                    self.kept[i].append((seq, now, np.asarray(msg["quat"], dtype=np.float64)))
                     if self.last[i] is not None and seq != self.last[i] + 1:
                         self.gaps[i] += 1
                     self.last[i] = seq
@@ -154,7 +156,7 @@ def pct(v: list[float] | np.ndarray, q: float) -> float:
     return float(np.percentile(v, q)) if len(v) else float("nan")
 
 
-def motion_lag(kept: list[tuple[int, float, list[list[float]]]], pass_starts: list[float],
+def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[float],
                recording: Path, bvh: Path, model_path: Path) -> list[tuple[str, str]]:
     """Rows on how far the received poses trail the recording's mocap (see the docstring)."""
     from wiimocapd.commands.evaluate import evaluate_pair, offset_from_comments
@@ -175,7 +177,7 @@ def motion_lag(kept: list[tuple[int, float, list[list[float]]]], pass_starts: li
     gt = take.pose.local_rotations[ok]
     seqs = np.array([k[0] for k in kept])
     recv = np.array([k[1] for k in kept])
-    quats = np.array([k[2] for k in kept], dtype=np.float64)
+    quats = np.stack([k[2] for k in kept])
     lags, errs = [], []
     for p in range(len(pass_starts)):
         sel = (seqs >= p * n_pass) & (seqs < (p + 1) * n_pass)

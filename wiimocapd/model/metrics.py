@@ -125,6 +125,7 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     if m < 1:
         return 0.0
     eg = float(np.mean(sg * sg))
+    # an estimate that moves less than a tenth of the motion (rms) has no lag to speak of
     if not (eg > 1e-12 and np.mean(se * se) > 1e-2 * eg):
         return float("nan")
     lags = np.arange(-m, m + 1)

@@ -561,7 +561,8 @@ class _NetBank:
         if len({len(Ws) for Ws, _, _, _ in units}) != 1:
             raise ModelError("networks of one model must have the same number of layers")
         f32 = np.float32
-        # the weights on a 16-bit fixed-point grid, one scale per row (one input's weights)
+        # the weights on a 16-bit fixed-point grid, one scale per row (one input's weights):
+        # the model every published figure was measured with (docs/model.md, Inference)
         units = [([_on_fixed16_grid(W) for W in Ws], bs, cols, src)
                  for Ws, bs, cols, src in units]
         groups: dict[tuple[int, ...], list[int]] = {}
@@ -602,7 +603,6 @@ class _NetBank:
             Wo[np.ix_(np.arange(r0, r0 + Ws[-1].shape[0]), cols)] += Ws[-1]
             bo[cols] += bs[-1]
         self.Wo, self.bo = Wo.astype(f32), bo
-        self._n_in = n_in
 
     def one(self, x: NDArray[Any]) -> NDArray[np.float64]:
         """One input row (n_in,) -> the output (n_out,), the live step: the batch path on a
