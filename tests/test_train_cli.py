@@ -106,20 +106,21 @@ def _delayed_recording(src: Path, dst: Path, seconds: float) -> Path:
 
 
 @pytest.mark.skipif(not DEFAULT.exists(), reason="run tools/build-default-model")
-@pytest.mark.parametrize("delay_s", [0.05, 0.1])
-def test_eval_lag_reads_a_recording_delayed_by_a_known_time(tmp_path, delay_s):
+def test_eval_lag_reads_a_recording_delayed_by_a_known_time(tmp_path):
     """The known-delay check through the whole eval path (recording -> capture pipeline ->
-    live stream -> lag against the mocap): the same recording with every report arriving
-    ``delay_s`` later reads ``delay_s`` more lag, within 2 ms. The delays are multiples of
-    50 ms, the period in which the 100 Hz reports and the 60 Hz ticks repeat their phase, so
-    the frames are the same ones 3 (6) ticks later; other delays change which reports fall in
+    live stream -> lag against the mocap): the same recording with every report arriving 50 ms
+    (100 ms) later reads 50 (100) ms more lag, within 2 ms. The delays are multiples of 50 ms,
+    the period in which the 100 Hz reports and the 60 Hz ticks repeat their phase, so the
+    frames are the same ones 3 (6) ticks later; other delays change which reports fall in
     which tick and read a few ms more or less."""
     from wiimocapd.commands.evaluate import evaluate_pair
 
     m = load_pose_model(DEFAULT)
-    late = _delayed_recording(DEMO_HID, tmp_path / "late.hid", delay_s)
     for smooth in ("causal", "none"):
         base = evaluate_pair(m, str(DEMO_GT), str(DEMO_HID), smooth=smooth)[0]
-        got = evaluate_pair(m, str(DEMO_GT), str(late), smooth=smooth)[0]
-        assert got["lag_ms"] - base["lag_ms"] == pytest.approx(1000.0 * delay_s, abs=2.0), smooth
-        assert got["angle_err_deg"] > base["angle_err_deg"] + 1.0
+        for delay_s in (0.05, 0.1):
+            late = _delayed_recording(DEMO_HID, tmp_path / "late.hid", delay_s)
+            got = evaluate_pair(m, str(DEMO_GT), str(late), smooth=smooth)[0]
+            assert got["lag_ms"] - base["lag_ms"] == pytest.approx(1000.0 * delay_s, abs=2.0), \
+                (smooth, delay_s)
+            assert got["angle_err_deg"] > base["angle_err_deg"] + 1.0

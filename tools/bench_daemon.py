@@ -213,11 +213,12 @@ def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[floa
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--seconds", type=float, default=60.0,
+                    help="capture time to run, seconds x 60 poses (default 60)")
     ap.add_argument("--model", default=None,
                     help="default: the bundled model (wiimocapd/data/default-model.npz)")
     ap.add_argument("--recording", default=str(ROOT / "fixtures" / "demo.hid"),
-                    help="replayed in a loop (default fixtures/demo.hid)")
+                    help="replayed in a loop (default fixtures/demo.hid, a 7.3 s walk)")
     ap.add_argument("--bvh", default=None,
                     help="its ground truth (default: RECORDING's stem + .gt.bvh)")
     ap.add_argument("--simulate", action="store_true",
