@@ -135,7 +135,7 @@ def test_daemon_runs_the_default_model_without_writable_executable_memory(tmp_pa
     proc = subprocess.run(
         [sys.executable, "-c", _UNDER_MDWE, "--log-json", "run", "--replay",
          str(root / "fixtures" / "demo.hid"), "--fast", "--seconds", "2", "--model",
-         str(root / "fixtures" / "default-model.npz"), "--pub", f"ipc://{tmp_path}/pose.sock"],
+         str(root / "wiimocapd" / "data" / "default-model.npz"), "--pub", f"ipc://{tmp_path}/pose.sock"],
         capture_output=True, text=True, timeout=120, check=False, cwd=root)
     if "MDWE unsupported" in proc.stdout:
         pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")

@@ -105,7 +105,6 @@ def _delayed_recording(src: Path, dst: Path, seconds: float) -> Path:
     return dst
 
 
-@pytest.mark.skipif(not DEFAULT.exists(), reason="run tools/build-default-model")
 def test_eval_lag_reads_a_recording_delayed_by_a_known_time(tmp_path):
     """The known-delay check through the whole eval path (recording -> capture pipeline ->
     live stream -> lag against the mocap): the same recording with every report arriving 50 ms

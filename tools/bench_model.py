@@ -85,7 +85,7 @@ def main() -> int:
                     help="skip training the default configuration (mirror + tempo clips)")
     ap.add_argument("--model", metavar="MODEL.npz",
                     help="only time this trained model's live step on --recording (no "
-                         "training, no ../shared), e.g. fixtures/default-model.npz")
+                         "training, no ../shared), e.g. wiimocapd/data/default-model.npz")
     ap.add_argument("--recording", metavar="REC.hid", default=str(ROOT / "fixtures" / "demo.hid"),
                     help="with --model: the frames to step through (default fixtures/demo.hid)")
     ap.add_argument("--passes", type=int, default=20,
