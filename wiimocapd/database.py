@@ -164,10 +164,117 @@ def pairs_from_synthesis(take: Take, *, layout: SensorLayout, profile: ErrorProf
     return accel[ri].reshape(len(ri), -1), fresh[ri], ti
 
 
+#: Bumped whenever synthesis would give other sensor data for the same clip and seed, so a
+#: database cache written by older code is not reused.
+SYNTH_VERSION = 1
+
+
+def clip_seed(seed: int, clip_sha256: str, mirror: bool, speed: float) -> int:
+    """The synthesis seed of one clip variant: from the database seed and the clip's content,
+    so a clip gets the same sensor errors whichever set (or order) it is built in, and a
+    cached clip can be reused by every database that contains it."""
+    key = [int(seed), int(clip_sha256[:8], 16), int(mirror), int(round(speed * 1000))]
+    return int(np.random.SeedSequence(key).generate_state(1)[0])
+
+
+def _clip_pairs(path: str, profile: str, seed: int, layout: SensorLayout, mirror: bool,
+                speed: float) -> tuple[tuple[Any, ...], dict[str, Any], Skeleton]:
+    """Synthesise one clip variant: (sensors, fresh, quats, root), its clip entry, skeleton."""
+    take = load_take(path, rate_hz=RATE_HZ / speed)
+    if speed != 1.0:
+        pose = take.pose
+        take = take.with_pose(Pose(pose.jointset, pose.local_rotations, pose.root_position,
+                                   1.0 / RATE_HZ), f"@{speed:g}x")
+    if mirror:
+        from .sensors.mirror import mirror_take
+
+        take = mirror_take(take)
+    cs = clip_seed(seed, take.sha256, mirror, speed)
+    sensors, fresh, ti = pairs_from_synthesis(take, layout=layout, profile=get_profile(profile),
+                                              seed=cs)
+    arrays = (sensors.astype(np.float32), fresh.astype(bool),
+              take.pose.local_rotations[ti].astype(np.float32),
+              take.pose.root_position[ti].astype(np.float32))
+    entry = {"name": take.name, "source": str(path), "sha256": take.sha256,
+             "frames": int(len(ti)), "offset_s": PREROLL_S, "seed": cs,
+             "mirror": bool(mirror), "speed": float(speed)}
+    return arrays, entry, take.skeleton
+
+
+class ClipCache:
+    """Synthesised clips on disk, one ``.npz`` per clip variant, keyed by everything that
+    decides its content (clip bytes, profile, seed, variant, layout, synthesis version), so a
+    database of thousands of clips is synthesised once and every later build or subset of it
+    reads the files back."""
+
+    def __init__(self, folder: str | os.PathLike[str]) -> None:
+        self.folder = Path(folder)
+
+    def key(self, clip_sha256: str, profile: str, seed: int, layout: SensorLayout,
+            mirror: bool, speed: float) -> str:
+        import hashlib
+        import json
+
+        blob = json.dumps([SYNTH_VERSION, clip_sha256, profile, int(seed), bool(mirror),
+                           float(speed), layout.to_json()], sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def path(self, key: str) -> Path:
+        return self.folder / key[:2] / f"{key}.npz"
+
+    def get(self, key: str) -> tuple[tuple[Any, ...], dict[str, Any], Skeleton] | None:
+        p = self.path(key)
+        if not p.exists():
+            return None
+        try:
+            header, a = load_model(p, "wiimocapd.clip")
+            js = header["jointset"]
+            sk = Skeleton(tuple(js["joints"]), tuple(js["parents"]),
+                          np.asarray(js["offsets_m"], dtype=np.float64),
+                          np.asarray(js["rest_rotations"], dtype=np.float64),
+                          tuple(None if e is None else np.asarray(e, dtype=np.float64)
+                                for e in js["end_sites"]))
+            return ((a["sensors_g"], a["fresh"], a["quats"], a["root_position"]),
+                    dict(header["clip"]), sk)
+        except (ModelError, KeyError, TypeError, ValueError):
+            return None  # a damaged cache entry is synthesised again
+
+    def put(self, key: str, item: tuple[tuple[Any, ...], dict[str, Any], Skeleton]) -> None:
+        arrays, entry, sk = item
+        p = self.path(key)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp.npz")
+        save_model(tmp, dict(zip(("sensors_g", "fresh", "quats", "root_position"), arrays)),
+                   {"format": "wiimocapd.clip", "clip": entry,
+                    "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
+                                 "offsets_m": np.asarray(sk.offsets).tolist(),
+                                 "rest_rotations": np.asarray(sk.rest_rotations).tolist(),
+                                 "end_sites": [None if e is None else np.asarray(e).tolist()
+                                               for e in sk.end_sites]}})
+        os.replace(tmp, p)
+
+
+def _cached_clip(args: tuple[Any, ...]) -> tuple[tuple[Any, ...], dict[str, Any], Skeleton]:
+    """One clip variant from the cache, synthesised (and stored) when missing; a worker."""
+    path, profile, seed, layout, mirror, speed, folder = args
+    if folder is None:
+        return _clip_pairs(path, profile, seed, layout, mirror, speed)
+    from .sensors.takes import file_sha256
+
+    cache = ClipCache(folder)
+    key = cache.key(file_sha256(path), profile, seed, layout, mirror, speed)
+    item = cache.get(key)
+    if item is None:
+        item = _clip_pairs(path, profile, seed, layout, mirror, speed)
+        cache.put(key, item)
+    return item
+
+
 def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "realistic",
                    seed: int = 0, layout: SensorLayout = DEFAULT_LAYOUT,
                    progress: Progress | None = None, mirror: bool = False,
-                   speed: float = 1.0) -> Database:
+                   speed: float = 1.0, cache: str | os.PathLike[str] | None = None,
+                   jobs: int = 1) -> Database:
     """Build a database from mocap clips with sensors synthesised by the simulated controllers.
 
     With ``mirror`` every clip is reflected left-right first (``sensors.mirror``): the same
@@ -175,44 +282,44 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
     clip that many times faster (resampled, so a 0.8 is the same motion performed more slowly;
     the synthesised accelerations change accordingly), for tempo augmentation.
 
-    Each clip gets its own seed derived from ``seed`` and its position, so adding a clip does
-    not change the others' sensor errors... only their order does.
+    Each clip variant's seed comes from ``seed`` and the clip's content (:func:`clip_seed`).
+    ``cache`` (a folder) keeps every synthesised clip for later builds (:class:`ClipCache`);
+    ``jobs`` > 1 synthesises that many clips at once in worker processes (same result).
     """
     if not (np.isfinite(speed) and 0.25 <= speed <= 4.0):
         raise ModelError(f"speed: expected a factor in [0.25, 4], got {speed}")
-    prof = get_profile(profile)
-    parts: list[tuple[Any, ...]] = []
-    clips: list[dict[str, Any]] = []
-    skeleton: Skeleton | None = None
-    for i, p in enumerate(paths):
-        if progress:
-            progress(i, len(paths), str(p))
-        take = load_take(p, rate_hz=RATE_HZ / speed)
-        if speed != 1.0:
-            pose = take.pose
-            take = take.with_pose(Pose(pose.jointset, pose.local_rotations, pose.root_position,
-                                       1.0 / RATE_HZ), f"@{speed:g}x")
-        if mirror:
-            from .sensors.mirror import mirror_take
-
-            take = mirror_take(take)
-        if skeleton is None:
-            skeleton = take.skeleton
-        key = [seed, i] + ([int(mirror)] if mirror or speed != 1.0 else [])
-        key += [int(round(speed * 1000))] if speed != 1.0 else []
-        clip_seed = int(np.random.SeedSequence(key).generate_state(1)[0])
-        sensors, fresh, ti = pairs_from_synthesis(take, layout=layout, profile=prof,
-                                                  seed=clip_seed)
-        parts.append((sensors, fresh, take.pose.local_rotations[ti],
-                      take.pose.root_position[ti], np.full(len(ti), i, np.int32)))
-        clips.append({"name": take.name, "source": str(p), "sha256": take.sha256,
-                      "frames": int(len(ti)), "offset_s": PREROLL_S,
-                      "seed": clip_seed})
-    if progress:
-        progress(len(paths), len(paths), "done")
-    if skeleton is None:
+    get_profile(profile)  # an unknown profile fails here, not in a worker
+    if not paths:
         raise ModelError("no clips given")
-    return _assemble(parts, skeleton, layout, clips, profile, seed)
+    folder = None if cache is None else str(cache)
+    work = [(str(p), profile, int(seed), layout, bool(mirror), float(speed), folder)
+            for p in paths]
+    items: list[Any] = [None] * len(work)
+    if jobs > 1 and len(work) > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(_cached_clip, w): i for i, w in enumerate(work)}
+            for done, fut in enumerate(as_completed(futures)):
+                i = futures[fut]
+                items[i] = fut.result()
+                if progress:
+                    progress(done + 1, len(work), work[i][0])
+    else:
+        for i, w in enumerate(work):
+            if progress:
+                progress(i, len(work), w[0])
+            items[i] = _cached_clip(w)
+    if progress:
+        progress(len(work), len(work), "done")
+    skeleton = items[0][2]
+    parts: list[tuple[Any, ...]] = []
+    for i, (arrays, entry, sk) in enumerate(items):
+        if sk.names != skeleton.names or sk.parents != skeleton.parents:
+            raise ModelError(f"{work[i][0]}: another skeleton than {work[0][0]} "
+                             f"({len(sk.names)} joints); one database holds one skeleton")
+        parts.append((*arrays, np.full(len(arrays[0]), i, np.int32)))
+    return _assemble(parts, skeleton, layout, [e for _, e, _ in items], profile, seed)
 
 
 def _assemble(parts: list[tuple[Any, ...]], skeleton: Skeleton, layout: SensorLayout,

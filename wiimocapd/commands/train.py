@@ -34,6 +34,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speeds", metavar="F,...",
                    help="also train on every clip played F times faster, e.g. 0.8,1.25 "
                         "(tempo augmentation)")
+    p.add_argument("--recipe", choices=["quick", "full"],
+                   help="a whole training recipe (wiimocapd/training.py) instead of --mirror "
+                        "and --speeds: 'full' is the bundled model's, for thousands of clips "
+                        "(a `wiimocapd mocap fetch` folder), 'quick' the 60-clip set's")
+    p.add_argument("--cache", metavar="DIR",
+                   help="keep every synthesised clip here and reuse it in later trainings")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="synthesise N clips at once (worker processes)")
     p.add_argument("--out", required=True, metavar="MODEL.npz", help="output model")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=list(METHODS),
                    help=f"pose model (default: {DEFAULT_METHOD})")
@@ -85,7 +93,21 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.database and not args.bvh:
         raise ConfigError("give --bvh clips (optionally with --hid recordings) or --database")
-    if args.database:
+    recipe = None
+    if args.recipe:
+        from ..training import RECIPES, training_database
+
+        if args.mirror or args.speeds or args.hid or args.database or args.sessions != 1:
+            raise ConfigError("--recipe: give the clips with --bvh only (the recipe chooses "
+                              "the variants)")
+        recipe = RECIPES[args.recipe]
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: expected >= 1, got {args.jobs}")
+    if recipe is not None:
+        db = training_database(args.bvh, recipe, profile=args.profile, seed=args.seed,
+                               cache=args.cache, jobs=args.jobs,
+                               progress=progress_printer("database"))
+    elif args.database:
         db = Database.concat([Database.load(p) for p in args.database])
     elif args.hid:
         db = build_from_recordings(args.bvh, args.hid, progress=progress_printer("database"))
@@ -93,19 +115,21 @@ def run(args: argparse.Namespace) -> int:
         if args.sessions < 1:
             raise ConfigError(f"--sessions: expected >= 1, got {args.sessions}")
         # the clips, their mirror images, then the clips at each extra tempo (not mirrored:
-        # on a 3-fold cross-validation mirrored tempo variants added nothing, 14.25° vs 14.22°)
+        # mirrored tempo variants added nothing on the cross-validation, docs/model.md)
         variants = [(False, 1.0)] + ([(True, 1.0)] if args.mirror else [])
         variants += [(False, v) for v in _speeds(args.speeds)]
         db = Database.concat([build_from_bvh(args.bvh, profile=args.profile, seed=args.seed + k,
                                              progress=progress_printer("database"), mirror=m,
-                                             speed=v)
+                                             speed=v, cache=args.cache, jobs=args.jobs)
                               for m, v in variants for k in range(args.sessions)])
     sensors = [s.strip() for s in args.sensors.split(",") if s.strip()] if args.sensors else None
     t0 = time.monotonic()
+    params = {**(recipe.params if recipe else {}), **_params(args.param)}
+    if recipe is not None and args.method != recipe.method:
+        params = _params(args.param)  # another method: the recipe's clips, its own defaults
     try:
         model = train_model(db, args.method, sensors=sensors, seed=args.seed,
-                            progress=progress_printer(f"train {args.method}"),
-                            **_params(args.param))
+                            progress=progress_printer(f"train {args.method}"), **params)
     except ValueError as err:
         raise ConfigError(str(err)) from err
     dt = time.monotonic() - t0

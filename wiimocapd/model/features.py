@@ -173,18 +173,25 @@ def lag_weights(lags: tuple[int, ...], pool: str) -> NDArray[np.float64] | None:
 
 
 def windows(Z: NDArray[np.float64], lags: tuple[int, ...], starts: NDArray[np.int64] | None = None,
-            pool: str = "point", chunk: int = 4096) -> NDArray[np.float64]:
+            pool: str = "point", chunk: int = 4096,
+            rows: NDArray[np.integer] | None = None) -> NDArray[np.float64]:
     """Windows (n, len(lags), d) of the frames Z (n, d): per :func:`lag_weights`, frames before
-    a sequence's start (``starts``, see :func:`window_index`) being its first frame."""
+    a sequence's start (``starts``, see :func:`window_index`) being its first frame.
+
+    ``rows`` gives the windows ending at those frames only (in that order), so a subsample of
+    a large database never needs the windows of every frame in memory."""
     A = lag_weights(lags, pool)
-    if A is None:
+    if rows is None and A is None:
         return Z[window_index(len(Z), lags, starts)]
-    all_lags = tuple(range(A.shape[1]))
     st = np.zeros(len(Z), dtype=np.int64) if starts is None else np.asarray(starts, np.int64)
-    out = np.empty((len(Z), len(lags), Z.shape[1]))
-    for a in range(0, len(Z), chunk):  # (chunk, max lag + 1, d) at a time, not the whole span
-        idx = window_index(len(st[a:a + chunk]), all_lags, st[a:a + chunk] - a) + a
-        out[a:a + chunk] = np.matmul(A, Z[idx])
+    r = np.arange(len(Z), dtype=np.int64) if rows is None else np.asarray(rows, np.int64)
+    span = tuple(range(A.shape[1])) if A is not None else tuple(int(v) for v in lags)
+    out = np.empty((len(r), len(lags), Z.shape[1]))
+    for a in range(0, len(r), chunk):  # (chunk, max lag + 1, d) at a time, not the whole span
+        end = r[a:a + chunk]
+        # frame end - lag, clamped to its sequence's first frame
+        idx = np.maximum(end[:, None] - np.asarray(span, np.int64)[None, :], st[end][:, None])
+        out[a:a + chunk] = Z[idx] if A is None else np.matmul(A, Z[idx])
     return out
 
 

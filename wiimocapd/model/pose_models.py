@@ -446,13 +446,19 @@ class _MLP:
                                                            np.random.Generator],
                                                           NDArray[np.float64]] | None = None,
               progress: Callable[[int, int], None] | None = None,
-              loss: str = "mse", group: int = 4, huber: float = 0.05) -> _MLP:
+              loss: str = "mse", group: int = 4, huber: float = 0.05,
+              steps: int = 0, sample_weight: NDArray[np.float64] | None = None) -> _MLP:
         """``loss="mse"``: mean squared error. ``loss="joint"``: the mean over joints (groups of
         ``group`` columns) of the Euclidean distance per joint, smoothed below ``huber``
         (sqrt(d² + huber²)); on hemisphere-aligned quaternions that distance is the chordal
         distance, ~ half the joint angle, so this loss is the reported mean angle error and its
         minimiser is the conditional median pose instead of the mean (better when the sensors
-        leave a joint ambiguous)."""
+        leave a joint ambiguous).
+
+        ``steps`` > 0 trains for that many optimiser steps on minibatches drawn with replacement
+        (rows in proportion to ``sample_weight``, uniform without), instead of ``epochs``
+        passes over the rows: the cost is then the steps chosen, whatever the data's size, and
+        the weights balance what the model sees. ``progress`` is told of tenths of the run."""
         if loss not in ("mse", "joint"):
             raise ValueError(f"loss: expected 'mse' or 'joint', got {loss!r}")
         if loss == "joint" and Y.shape[1] % group:
@@ -466,14 +472,32 @@ class _MLP:
         m2 = [np.zeros_like(p) for p in params]
         b1, b2, eps = 0.9, 0.999, 1e-8
         n = len(X)
-        steps_per = max(1, n // batch)
-        total = epochs * steps_per
+        if steps > 0:
+            rounds, steps_per = 10, -(-steps // 10)
+            total = steps
+            cdf = None
+            if sample_weight is not None:
+                w = np.asarray(sample_weight, dtype=np.float64)
+                if w.shape != (n,) or not np.all(np.isfinite(w)) or w.min() < 0 or w.sum() <= 0:
+                    raise ValueError("sample_weight: expected one finite weight >= 0 per row")
+                cdf = np.cumsum(w / w.sum())
+        else:
+            rounds, steps_per = epochs, max(1, n // batch)
+            total = epochs * steps_per
         t = 0
         L = len(Ws)
-        for ep in range(epochs):
-            perm = rng.permutation(n)
+        for ep in range(rounds):
+            perm = rng.permutation(n) if steps <= 0 else None
             for s in range(steps_per):
-                idx = perm[s * batch:(s + 1) * batch]
+                if perm is not None:
+                    idx = perm[s * batch:(s + 1) * batch]
+                elif t >= total:
+                    break
+                elif cdf is None:
+                    idx = rng.integers(0, n, batch)
+                else:
+                    idx = np.minimum(np.searchsorted(cdf, rng.random(batch), side="right"),
+                                     n - 1)
                 xb = X[idx]
                 if augment is not None:
                     xb = augment(xb, rng)
@@ -510,7 +534,7 @@ class _MLP:
                     m2[j] += (1 - b2) * gr * gr
                     p -= a * corr * m1[j] / (np.sqrt(m2[j]) + eps)
             if progress:
-                progress(ep + 1, epochs)
+                progress(ep + 1, rounds)
         return cls(Ws, bs)
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -718,6 +742,8 @@ class LimbNet(PoseMethod):
     """
 
     name = "limbnet"
+    #: fit() takes per-row sampling weights (train_model's ``balance``)
+    takes_sample_weight = True
 
     @classmethod
     def defaults(cls):  # type: ignore[no-untyped-def]
@@ -726,7 +752,7 @@ class LimbNet(PoseMethod):
                 "noise_sd": 0.1, "p_drop_controller": 0.1, "p_drop_nunchuk": 0.03,
                 "target_scale": "global", "loss": "joint",
                 "aug_mount_deg": 0.0, "aug_bias_g": 0.0, "aug_gain_sd": 0.0,
-                "lag_pool": "mean"}
+                "lag_pool": "mean", "steps": 0}
 
     def __init__(self, **params: Any) -> None:
         super().__init__(**params)
@@ -740,7 +766,12 @@ class LimbNet(PoseMethod):
     def _inputs(self, W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float64]:
         return np.concatenate([W.reshape(len(W), -1), avail.astype(np.float64)], axis=1)
 
-    def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
+    def _rounds(self) -> int:
+        """How many progress reports a network's training makes: its epochs, or tenths of
+        its ``steps``."""
+        return 10 if int(self.params["steps"]) > 0 else int(self.params["epochs"])
+
+    def fit(self, W, Y, clip, rng, progress=None, sample_weight=None):  # type: ignore[no-untyped-def]
         p = self.params
         n, L, d = W.shape
         s = d // 3
@@ -764,7 +795,8 @@ class LimbNet(PoseMethod):
             self.nets_.append(_MLP.train(X, Ys, tuple(p["hidden"]), int(p["epochs"]),
                                          float(p["lr"]), int(p["batch"]),
                                          float(p["weight_decay"]), rng, augment, prog,
-                                         loss=str(p["loss"])))
+                                         loss=str(p["loss"]), steps=int(p["steps"]),
+                                         sample_weight=sample_weight))
         # weights are stored as float32: round now so save -> load predicts identically
         for net in self.nets_:
             net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
@@ -926,21 +958,21 @@ class LimbHeads(LimbNet):
         return np.concatenate([(np.arange(L)[:, None] * d + oc).reshape(-1), np.arange(d),
                                L * d + np.arange(s)]).astype(np.intp)
 
-    def fit(self, W, Y, clip, rng, progress=None):  # type: ignore[no-untyped-def]
+    def fit(self, W, Y, clip, rng, progress=None, sample_weight=None):  # type: ignore[no-untyped-def]
         p = self.params
-        n, _, d = W.shape
+        n, L, d = W.shape
         s = d // 3
         self.plan_ = self._limb_plan(s)
         self._alpha_columns()  # refuse bad blend weights before training, not after
         self._prior_columns()
-        E, k_glob, k_limb = int(p["epochs"]), int(p["n_nets"]), len(self._limb_slots())
+        E, k_glob, k_limb = self._rounds(), int(p["n_nets"]), len(self._limb_slots())
         total = (k_glob + k_limb) * E
 
         def glob_progress(i: int, _n: int, msg: str) -> None:
             if progress:
                 progress(i, total, msg)
 
-        super().fit(W, Y, clip, rng, glob_progress)
+        super().fit(W, Y, clip, rng, glob_progress, sample_weight)
         ctrl = np.arange(s) // 2
         nunchuk = (np.arange(s) % 2) == 1
         n_ctrl = int(ctrl.max()) + 1
@@ -965,13 +997,17 @@ class LimbHeads(LimbNet):
                         | ((rng.random((m, s)) < pn) & nunchuk))
                 keep = ~drop
                 Wn *= np.repeat(keep, 3, axis=1)[:, None, :]
-                Xl = self._inputs(Wn, keep)[:, src]
+                # the columns of self._inputs(Wn, keep)[:, src], without building all of it
+                Xl = np.concatenate([Wn.reshape(m, -1)[:, src[:n_data]],
+                                     keep[:, src[n_data:] - L * d].astype(np.float64)], axis=1)
+                del Wn
                 aug = None
             Yl = Y[:, cols]
             ym, ys = Yl.mean(axis=0), max(float(np.sqrt(np.mean(Yl.var(axis=0)))), 1e-3)
             net = _MLP.train(Xl, (Yl - ym) / ys, tuple(p["limb_hidden"]), int(p["epochs"]),
                              float(p["lr"]), int(p["batch"]), float(p["weight_decay"]), rng,
-                             aug, limb_progress, loss=str(p["loss"]))
+                             aug, limb_progress, loss=str(p["loss"]), steps=int(p["steps"]),
+                             sample_weight=sample_weight)
             net.Ws = [w.astype(np.float32).astype(np.float64) for w in net.Ws]
             net.bs = [b.astype(np.float32).astype(np.float64) for b in net.bs]
             self.limb_nets_.append(net)

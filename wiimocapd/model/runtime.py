@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
+from wiimocapd.model.balance import balanced_weights
 from wiimocapd.model.io import load_model, save_model
 from wiimocapd.model.pose_models import DEFAULT_METHOD, METHODS, PoseMethod
 from wiimocapd.model.smoothing import CausalLowPass, ZeroPhaseLowPass
@@ -362,6 +363,10 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
             raise ModelError(f"unknown sensors {sorted(unknown)}; known: "
                              f"{', '.join(db.layout.names)}")
     params = dict(params)
+    balance = str(params.pop("balance", "none"))
+    stride = params.pop("frame_stride", 1)
+    if not isinstance(stride, int) or isinstance(stride, bool) or not 1 <= stride <= 100:
+        raise ModelError(f"frame_stride: expected a whole number from 1 to 100, got {stride!r}")
     cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
     causal = params.pop("causal_cutoff_hz", cls.default_causal_cutoff_hz)
     causal = cutoff if causal is None else float(causal)
@@ -376,19 +381,37 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     est = cls(**params)
     cols = db.layout.feature_columns(tuple(used))
     X = np.asarray(db.sensors_g, dtype=np.float64)[:, cols]
-    Q = F.tilt_only(db.quats)
+    clip = np.asarray(db.clip, dtype=np.int64)
+    # every stride-th frame: at 60 Hz from 30 fps mocap neighbours are near-duplicates, and a
+    # large database's windows would not fit in memory otherwise
+    rows = np.arange(0, len(clip), stride, dtype=np.int64)
+    Q = F.tilt_only(db.quats[rows])
     ref = F.reference_rotations(Q)
     Y = F.encode_poses(Q, ref)
-    mu, sd = F.fit_scaler(X)
+    mu, sd = F.fit_scaler(X[rows])
     Z = F.standardise(X, mu, sd)
-    clip = np.asarray(db.clip, dtype=np.int64)
-    W = F.windows(Z, est.lags, F.sequence_starts(clip), est.lag_pool)
+    del X
+    W = F.windows(Z, est.lags, F.sequence_starts(clip), est.lag_pool,
+                  rows=None if stride == 1 else rows)
+    del Z
+    try:
+        weights = balanced_weights(clip[rows], [str(c.get("name", i))
+                                                for i, c in enumerate(db.clips)], balance)
+    except ValueError as err:
+        raise ModelError(str(err)) from None
+    if weights is not None and not getattr(cls, "takes_sample_weight", False):
+        raise ModelError(f"balance: method {method!r} cannot weight its training frames")
     rng = np.random.default_rng(seed)
     est.input_scaler = (mu, sd)
-    est.fit(W, Y, clip, rng, progress)
+    if weights is None:
+        est.fit(W, Y, clip[rows], rng, progress)
+    else:
+        est.fit(W, Y, clip[rows], rng, progress, sample_weight=weights)
     hdr = _hdr_base(db, method, used, est.lags, cutoff, causal, order, seed)
     hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
     hdr["params"] = est.params
+    hdr["training"] = {"balance": balance, "frame_stride": stride,
+                       "frames": int(len(rows)), "clips": len(db.clips)}
     return PoseModel(est, hdr, ref, mu, sd)
 
 
