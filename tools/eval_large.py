@@ -16,7 +16,7 @@ sys.path.insert(0, str(ROOT))
 
 from wiimocapd.commands._common import progress_printer  # noqa: E402
 from wiimocapd.model.runtime import train_model  # noqa: E402
-from wiimocapd.model.splits import large_split_paths  # noqa: E402
+from wiimocapd.model.splits import TEST_STYLES, large_split_paths  # noqa: E402
 from wiimocapd.training import FULL, QUICK, Recipe, train_recipe, training_database  # noqa: E402
 
 # (label, model tag, smoothing)
@@ -35,8 +35,6 @@ KEYS = ["angle_err_deg", "rms_eq4_rad", "pos_err_cm", "jitter_ratio", "lag_ms"]
 
 def group_of(name: str) -> str:
     """Which held-out question a clip asks: a new style, or a new take of a known style."""
-    from wiimocapd.model.splits import TEST_STYLES
-
     dataset, _content, style, _take = name.split("_")
     kind = "new style" if style in TEST_STYLES.get(dataset, ()) else "new take"
     return f"{dataset}, {kind}"
@@ -108,12 +106,13 @@ def main() -> int:
         results.append((label, json.loads(out.read_text())))
     (work / "timings.json").write_text(json.dumps(timings, indent=2))
     groups = sorted({group_of(p.stem) for p in sp["test_eval"]})
-    print(f"Held out: {len(hids)} whole clips scored of {len(sp['test'])} held out "
-          f"(styles {', '.join(f'{k} {v[0]}' for k, v in __import__('wiimocapd.model.splits', fromlist=['TEST_STYLES']).TEST_STYLES.items())} "
-          f"never trained on, and whole takes); realistic profile, recordings seed "
-          f"{a.test_seed}.\n")
-    print("| model | " + " | ".join(KEYS) + " | " + " | ".join(groups) + " |")
-    print("|---|" + "---|" * (len(KEYS) + len(groups)))
+    styles = ", ".join(f"{k} {'/'.join(v)}" for k, v in TEST_STYLES.items())
+    print(f"Held out: {len(hids)} whole clips scored of {len(sp['test'])} held out (styles "
+          f"{styles} never trained on, and whole takes); realistic profile, recordings seed "
+          f"{a.test_seed}. angle_err_deg etc. over all scored frames; then the angle error "
+          f"per held-out group and their mean.\n")
+    print("| model | " + " | ".join(KEYS) + " | " + " | ".join(groups) + " | group mean |")
+    print("|---|" + "---|" * (len(KEYS) + len(groups) + 1))
     for label, r in results:
         o = r["overall"]
         cells = [f"{o[k]:.0f}" if k == "lag_ms" and o[k] == o[k] else
@@ -122,8 +121,9 @@ def main() -> int:
         for g in groups:
             cs = [c for c in r["clips"] if group_of(c["clip"]) == g]
             fr = sum(c["frames"] for c in cs)
-            per.append(f"{sum(c['angle_err_deg'] * c['frames'] for c in cs) / fr:.2f}")
-        print(f"| {label} | " + " | ".join(cells) + " | " + " | ".join(per) + " |")
+            per.append(sum(c["angle_err_deg"] * c["frames"] for c in cs) / fr)
+        print(f"| {label} | " + " | ".join(cells) + " | "
+              + " | ".join(f"{v:.2f}" for v in per) + f" | {sum(per) / len(per):.2f} |")
     return 0
 
 

@@ -3,10 +3,13 @@
 A recipe is data (:class:`Recipe`), so the shipped model, the held-out benchmark of the recipe
 (``tools/eval-large``) and a user's own build run the same thing. ``QUICK`` is the recipe of the
 60-clip development set (every clip also mirrored and played 0.8x and 1.25x as fast, 30 epochs
-per network); ``FULL`` is the shipped model's, for thousands of clips: mirrored clips, tempo
-variants only where a content and style has fewer than ``tempo_max_takes`` takes (the second
-dataset's many takes already vary in tempo), a fixed number of optimiser steps on minibatches
-balanced over contents and styles (``model.balance``), and every second frame's window.
+per network); ``FULL`` is the shipped model's, for thousands of clips: the same augmentations
+where data is scarce, i.e. for the clips whose content and style has at most
+``augment_max_takes`` takes (the first dataset's one or two takes per kind; the second
+dataset's 16-104 takes per kind already vary in tempo and come in both handednesses: raise
+and wave left and right, turn left and right), a fixed number of optimiser steps on
+minibatches balanced over contents and styles (``model.balance``), every second frame's
+window.
 """
 
 from __future__ import annotations
@@ -33,23 +36,23 @@ class Recipe:
     method: str = "limbheads"
     mirror: bool = True
     speeds: tuple[float, ...] = (0.8, 1.25)
-    #: tempo variants only for clips whose (content, style) has at most this many takes in the
-    #: given set; 0 = for every clip
-    tempo_max_takes: int = 0
+    #: mirror and tempo variants only of clips whose (content, style) has at most this many
+    #: takes in the given set; 0 = of every clip
+    augment_max_takes: int = 0
     params: dict[str, Any] = field(default_factory=dict)
 
 
 QUICK = Recipe("quick")
-FULL = Recipe("full", tempo_max_takes=2,
+FULL = Recipe("full", augment_max_takes=2,
               params={"steps": 30000, "balance": "content-style", "frame_stride": 2})
 RECIPES = {r.name: r for r in (QUICK, FULL)}
 
 
-def _tempo_clips(paths: Sequence[Path], recipe: Recipe) -> list[Path]:
-    if recipe.tempo_max_takes <= 0:
+def _scarce_clips(paths: Sequence[Path], recipe: Recipe) -> list[Path]:
+    if recipe.augment_max_takes <= 0:
         return list(paths)
     takes = Counter(clip_group(p.stem) for p in paths)
-    return [p for p in paths if takes[clip_group(p.stem)] <= recipe.tempo_max_takes]
+    return [p for p in paths if takes[clip_group(p.stem)] <= recipe.augment_max_takes]
 
 
 def training_database(paths: Sequence[str | os.PathLike[str]], recipe: Recipe, *,
@@ -59,10 +62,10 @@ def training_database(paths: Sequence[str | os.PathLike[str]], recipe: Recipe, *
     """Every clip variant the recipe trains on, synthesised (or read from ``cache``)."""
     clips = [Path(p) for p in paths]
     variants: list[tuple[list[Path], bool, float]] = [(clips, False, 1.0)]
-    if recipe.mirror:
-        variants.append((clips, True, 1.0))
-    tempo = _tempo_clips(clips, recipe)
-    variants += [(tempo, False, v) for v in recipe.speeds if tempo]
+    scarce = _scarce_clips(clips, recipe)
+    if recipe.mirror and scarce:
+        variants.append((scarce, True, 1.0))
+    variants += [(scarce, False, v) for v in recipe.speeds if scarce]
     dbs = []
     for k, (ps, m, v) in enumerate(variants):
         what = "clips" + (" mirrored" if m else "") + (f" at {v:g}x" if v != 1.0 else "")

@@ -120,17 +120,19 @@ def test_the_clip_cache_is_read_back_and_matches_a_fresh_build(tmp_path, monkeyp
     np.testing.assert_array_equal(repaired.sensors_g, fresh.sensors_g)
 
 
-def test_the_full_recipe_makes_tempo_variants_of_rare_motions_only(tmp_path):
-    walk = [MOCAP / "dataset-2_walk-turn-left_normal_001.bvh"]
-    clips = [A, *walk, *walk]  # the walk counted as three takes of one content and style
+def test_the_full_recipe_augments_scarce_motions_only(tmp_path):
+    walk = MOCAP / "dataset-2_walk-turn-left_normal_001.bvh"
+    # the walk as three takes of one content and style, the bow as one
     clips = [A] + [tmp_path / f"dataset-2_walk-turn-left_normal_00{k}.bvh" for k in (1, 2, 3)]
     for p in clips[1:]:
-        p.write_bytes(walk[0].read_bytes())
-    db = training_database(clips, Recipe("t", tempo_max_takes=2), cache=tmp_path / "c")
+        p.write_bytes(walk.read_bytes())
+    db = training_database(clips, Recipe("t", augment_max_takes=2), cache=tmp_path / "c")
     names = [c["name"] for c in db.clips]
-    assert sum("@" in n for n in names) == 2  # bow at 0.8x and 1.25x, not the walks
-    assert all(n.startswith("dataset-1_bow") for n in names if "@" in n)
-    assert sum("+mirror" in n for n in names) == 4
+    variants = [n for n in names if "@" in n or "+mirror" in n]
+    assert len(variants) == 3  # bow mirrored, at 0.8x and at 1.25x; no walk variant
+    assert all(n.startswith("dataset-1_bow") for n in variants)
+    every = training_database(clips[:2], Recipe("q"), cache=tmp_path / "c")
+    assert len(every.clips) == 2 * 4
     assert FULL.params["balance"] == "content-style" and FULL.params["steps"] > 0
 
 
@@ -151,3 +153,13 @@ def test_the_large_split_holds_out_whole_styles_and_takes():
     assert "dataset-2_walk_feminine_001" in sp["test_eval"]
     assert "dataset-2_walk_feminine_002" not in sp["test_eval"]
     assert set(sp["validation"]) <= train and not set(sp["validation"]) & set(sp["fit"])
+
+
+def test_step_training_with_balance_is_deterministic():
+    db = synthetic_db(n_clips=3, frames=120)
+    kw = dict(seed=5, frame_stride=2, balance="content-style", n_nets=1, hidden=[8],
+              limb_hidden=[8], limb_nets=1, steps=30)
+    a, b = (train_model(db, "limbheads", **kw) for _ in range(2))
+    X = np.asarray(db.sensors_g[:50], dtype=np.float64)
+    np.testing.assert_array_equal(a.predict(X), b.predict(X))
+    assert a.header == b.header
