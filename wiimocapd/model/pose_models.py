@@ -89,7 +89,9 @@ class PoseMethod:
         return {}
 
     def fit(self, W: NDArray[np.float64], Y: NDArray[np.float64], clip: NDArray[np.int64],
-            rng: np.random.Generator, progress: Progress | None = None) -> PoseMethod:
+            rng: np.random.Generator, progress: Progress | None = None,
+            sample_weight: NDArray[np.float64] | None = None) -> PoseMethod:
+        """``sample_weight`` (per row) only for methods with ``takes_sample_weight``."""
         raise NotImplementedError
 
     def predict(self, W: NDArray[np.float64], avail: NDArray[np.bool_]
