@@ -135,7 +135,7 @@ def service_root(wheel, tmp_path_factory) -> tuple[Path, str]:
     root = tmp_path_factory.mktemp("root")
     (root / "etc" / "wiimocapd").mkdir(parents=True)
     proc = subprocess.run([str(ROOT / "tools" / "install-service"), "--root", str(root),
-                           "--wheel", str(wheel), "--python", sys.executable, "--modprobe",
+                           "--wheel", str(wheel), "--python", sys.executable,
                            "--pip-args", "--no-deps --no-index"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -156,7 +156,6 @@ def test_install_service_puts_venv_unit_and_files_in_place(service_root) -> None
         ("usr/lib/sysusers.d/wiimocapd.conf", "systemd/wiimocapd.sysusers"),
         ("etc/udev/rules.d/70-wiimocapd.rules", "systemd/70-wiimocapd.rules"),
         ("etc/wiimocapd/wiimocapd.toml", "systemd/wiimocapd.toml"),
-        ("etc/modprobe.d/wiimocapd.conf", "systemd/wiimocapd-modprobe.conf"),
         ("usr/share/doc/wiimocapd/wire-format.md", "docs/wire-format.md"),
     ]:
         assert (root / installed).read_bytes() == (ROOT / shipped).read_bytes(), installed

@@ -106,10 +106,16 @@ def test_sysusers_creates_the_group_the_rule_names(tmp_path: Path) -> None:
     assert "Creating group 'wiimocapd'" in proc.stdout + proc.stderr
 
 
-def test_modprobe_file_blacklists_the_kernel_driver() -> None:
-    lines = [ln for ln in (SYSTEMD / "wiimocapd-modprobe.conf").read_text().splitlines()
-             if ln and not ln.startswith("#")]
-    assert lines == ["blacklist hid_wiimote"]
+def test_no_advice_removes_the_remotes_hidraw_node() -> None:
+    # with CONFIG_HID_WIIMOTE, hid-generic refuses 057e:0306/0330: blacklisting hid_wiimote leaves
+    # no driver and no /dev/hidrawN (issue 18); the kernel driver bound is the supported setup
+    assert not list(SYSTEMD.glob("*modprobe*"))
+    for doc in (SYSTEMD / "README.md", SYSTEMD.parent / "README.md"):
+        text = " ".join(doc.read_text().split())
+        assert "wiimocapd-modprobe.conf" not in text and "modprobe -r" not in text, doc
+        assert "hid.ignore_special_drivers=1" in text and "Do not blacklist" in text, doc
+    script = (SYSTEMD.parent / "tools" / "install-service").read_text()
+    assert "modprobe.d" not in script and "modprobe -r" not in script
 
 
 _UNDER_MDWE = """

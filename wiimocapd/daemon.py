@@ -214,6 +214,7 @@ class SourceSpec:
     simulate: bool = False
     profile: str = "realistic"
     seed: int = 0
+    kernel: str | None = None  # simulate: the kernel driver bound to each remote
 
 
 @dataclass
@@ -288,7 +289,8 @@ def open_source(spec: SourceSpec, config: Config) -> FrameSource:
     buffer = SnapshotBuffer(names)
     clock = MonotonicClock()
     if spec.simulate:
-        sims = sources.simulated_controllers(4, clock=clock, profile=spec.profile, seed=spec.seed)
+        sims = sources.simulated_controllers(4, clock=clock, profile=spec.profile, seed=spec.seed,
+                                             kernel=spec.kernel)
         links = sources.simulated_links(sims, buffer, config=config)
     else:
         sims = []

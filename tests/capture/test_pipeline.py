@@ -117,7 +117,7 @@ def test_absent_controller_still_yields_flagged_frames() -> None:
     def nobody() -> Any:
         raise TransportError("slot 3: no controller")
 
-    links.append(ControllerLink(3, buffer, remote_sensor=6, nunchuk_sensor=7, opener=nobody))
+    links.append(sources.wiimote_link(3, buffer, 6, 7, opener=nobody))
     frames = list(run_timeline(links, buffer, t_end=2.0,
                                device_clocks=[s.clock for s in sims] + [None]))
     assert len(frames) == 120
@@ -192,8 +192,8 @@ def test_error_7_and_8_replies_and_corrupt_primary_block() -> None:
     eeprom[0x16:0x20] = accel_calibration_block((500, 500, 500), (600, 600, 600))[:9] + b"\x00"
     corrupt = SimulatedWiimote(index=2, eeprom=bytes(eeprom))
     transports = [liar, refusing, corrupt]
-    links = [ControllerLink(i, buffer, remote_sensor=2 * i, nunchuk_sensor=2 * i + 1,
-                            transport=t) for i, t in enumerate(transports)]
+    links = [sources.wiimote_link(i, buffer, 2 * i, 2 * i + 1, transport=t)
+             for i, t in enumerate(transports)]
     clocks = [liar.clock, refusing.sim.clock, corrupt.clock]
     frames = list(run_timeline(links, buffer, t_end=2.0, device_clocks=clocks))
     assert len(frames) == 120
@@ -259,6 +259,6 @@ def test_session_events_reach_the_link_stats() -> None:
     _sims, links, _buf, frames_it = rig(1, 11.0, profile="ideal")
     list(frames_it)
     st = links[0].stats
-    assert st.battery == pytest.approx(0xC8 / 255)  # battery status polled every ~10 s
+    assert st.battery == pytest.approx(1.0)  # raw 0xC8: full (status polled every ~10 s)
     assert 95 <= st.reports_per_s <= 105
     assert isinstance(links[0].session, ses.WiimoteSession)

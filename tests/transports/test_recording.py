@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wiimocapd.errors import RecordingError
-from wiimocapd.transports.base import DeviceInfo
+from wiimocapd.wiimote.identity import wiimote_info
 from wiimocapd.transports.recording import (
     WIIMOTE_RDESC,
     WIIMOTE_RDESC_RAW,
@@ -24,10 +24,8 @@ from wiimocapd.transports.recording import (
     read_recording,
 )
 
-WIIMOTE = DeviceInfo(serial="00:1F:32:AA:BB:01", path="/dev/hidraw3")
-WIIMOTE_TR = DeviceInfo(
-    name="Nintendo RVL-CNT-01-TR", product_id=0x0330, serial="00:1F:32:AA:BB:02"
-)
+WIIMOTE = wiimote_info(serial="00:1F:32:AA:BB:01", path="/dev/hidraw3")
+WIIMOTE_TR = wiimote_info(plus=True, serial="00:1F:32:AA:BB:02")
 
 CORE_ACCEL = bytes.fromhex("3160408482 9f".replace(" ", ""))
 EXT = bytes.fromhex("3560408482 9f 80807fb45b 00000000000000000000".replace(" ", ""))

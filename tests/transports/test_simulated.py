@@ -189,8 +189,9 @@ def test_busy_while_a_read_is_answered() -> None:
     sim.write(READ_WM_CAL)  # second read in flight → error 4
     sim.write(INIT_F0)  # a write too
     replies = [r.data for r in collect(sim, clock, 0.1) if r.data[0] < 0x30]
-    busy_read = bytes.fromhex("2100 00f4 0016") + bytes(16)
-    assert busy_read in replies and bytes.fromhex("2200001604") in replies
+    # real remotes refuse the read with a 0x22 for report 0x17, error 4 (issue 18), not a 0x21
+    assert bytes.fromhex("2200001704") in replies and bytes.fromhex("2200001604") in replies
+    assert not [d for d in replies if d[0] == 0x21 and d[3] & 0x0F == 4]
     chunks = [d for d in replies if d[0] == 0x21 and d[3] & 0x0F == 0]
     assert [(d[4] << 8) | d[5] for d in chunks] == [0x00, 0x10, 0x20, 0x30]  # first read intact
     assert ask(sim, clock, READ_WM_CAL)[0][3] == 0x90  # idle again: the retry works

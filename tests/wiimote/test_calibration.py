@@ -164,12 +164,20 @@ def test_nunchuk_fallbacks() -> None:
     ]:
         cal = parse_nunchuk_calibration(data)
         assert cal.source == "default" and cal.checksum_ok is checksum_ok
-        assert cal.zero == DEFAULT_NUNCHUK.zero == (512, 512, 512)
-        assert cal.one_g == DEFAULT_NUNCHUK.one_g == (740, 740, 740)
+        assert cal.zero == DEFAULT_NUNCHUK.zero and cal.one_g == DEFAULT_NUNCHUK.one_g
         with pytest.raises(CalibrationError):
             parse_nunchuk_calibration(data, fallback=False)
     with pytest.raises(CalibrationError):
         parse_nunchuk_calibration(good[:15])
+
+
+def test_nunchuk_fallback_is_dolphins_physical_nunchuk() -> None:
+    # Dolphin WiimoteEmu/Extension/Nunchuk.h: "Typical values pulled from physical Nunchuk",
+    # ACCEL_ZERO_G = 0x80, ACCEL_ONE_G = 0xB3, in the block's 8-bit units (used as value << 2)
+    assert DEFAULT_NUNCHUK.zero == (0x80 << 2,) * 3 == (512, 512, 512)
+    assert DEFAULT_NUNCHUK.one_g == (0xB3 << 2,) * 3 == (716, 716, 716)
+    # a Nunchuk at rest reading that physical 1 g is 1 g, not ~0.9 g
+    assert DEFAULT_NUNCHUK.to_g((0x80 << 2, 0x80 << 2, 0xB3 << 2)) == (0.0, 0.0, 1.0)
 
 
 def test_wiiuse_style_clone_nunchuk_block() -> None:

@@ -6,7 +6,6 @@ import pytest
 
 from fixture_files import WIIMOTE
 from wiimocapd.errors import (
-    OversizedReportError,
     ReportError,
     ShortReportError,
     UnknownReportError,
@@ -91,10 +90,21 @@ def test_status_report_flags_and_battery() -> None:
     assert isinstance(r, StatusReport)
     assert r.extension_connected and not r.battery_low and not r.speaker and not r.ir
     assert r.leds == 0b0001
-    assert r.battery == 0xC0 and r.battery_fraction == pytest.approx(0xC0 / 255)
+    assert r.battery == 0xC0 and r.battery_fraction == pytest.approx(0xC0 / 0xC8)
     r = parse_input(h("20 00 00 f9 00 00 05"))
     assert isinstance(r, StatusReport)
     assert r.battery_low and r.ir and not r.extension_connected and r.leds == 0xF
+
+
+@pytest.mark.parametrize(("raw", "fraction"), [
+    (0xC8, 1.0),  # Dolphin MAX_BATTERY_LEVEL = 0xc8 "based on testing, old WiiLi.org docs, WiiUse"
+    (0xD0, 1.0), (0xFF, 1.0),  # fresh cells read above 0xC8: full, not more
+    (0x64, 0.5),  # wiiuse: raw / 0xC8
+    (0x00, 0.0),
+])
+def test_battery_fraction_uses_the_0xc8_full_scale(raw: int, fraction: float) -> None:
+    r = parse_input(bytes([0x20, 0, 0, 0x10, 0, 0, raw]))
+    assert isinstance(r, StatusReport) and r.battery_fraction == pytest.approx(fraction)
 
 
 def test_buttons_are_masked_and_big_endian() -> None:
@@ -168,12 +178,24 @@ def test_read_data_truncated_clone_reply_is_short() -> None:
     assert err.value.report_id == 0x21
 
 
-def test_read_data_oversized_clone_reply() -> None:
-    # same capture: a 32-byte chunk in one 0x21
-    data = h("21 00 00 f0 00 20 55 ff ff ff ff ff 00 08 00 00 00 00 a4 20 05 05") + bytes(16)
-    with pytest.raises(OversizedReportError) as err:
-        parse_input(data)
-    assert err.value.report_id == 0x21
+def test_read_data_oversized_clone_reply_keeps_its_16_bytes() -> None:
+    # same capture: 32 bytes after a 16-byte chunk header; the rest is padding, as the kernel's
+    # handler_data (payload[5], size from SE) and Dolphin read it
+    head = h("21 00 00 f0 00 20")
+    chunk = h("55 ff ff ff ff ff 00 08 00 00 00 00 a4 20 05 05")
+    r = parse_input(head + chunk + bytes(16))
+    assert isinstance(r, ReadDataReport) and r.size == 16 and r.data == chunk
+
+
+@pytest.mark.parametrize("report", [
+    h("20 00 00 12 00 00 c0"), h("21 00 00 90 00 16 84 82 86 30 9f 9d 9f 02 40 2e") + bytes(6),
+    h("22 00 00 16 00"), h("30 00 08"), h("31 60 60 80 81 82"), h("35 00 08 80 80 80") + bytes(16),
+    h("3d") + bytes(21),
+])
+def test_reports_zero_padded_to_22_bytes_decode_the_same(report: bytes) -> None:
+    # clones pad every report to 22 bytes; the kernel accepts any report longer than its layout
+    assert parse_input(report.ljust(22, b"\x00")) == parse_input(report)
+    assert parse_input(report + bytes(40)) == parse_input(report)
 
 
 def test_read_data_error_reply_without_data() -> None:
@@ -197,11 +219,9 @@ def test_ack() -> None:
         (h("a1 31 00 00 80 80 80"), UnknownReportError, 0xA1),  # L2CAP header must not be there
         (h("12 00 31"), UnknownReportError, 0x12),  # an output id
         (h("31 00 00 80 80"), ShortReportError, 0x31),
-        (h("31 00 00 80 80 80 00"), OversizedReportError, 0x31),
         (h("20 00 00 02 00 00"), ShortReportError, 0x20),
         (h("22 00 00 16"), ShortReportError, 0x22),
         (h("35") + bytes(20), ShortReportError, 0x35),
-        (h("3d") + bytes(22), OversizedReportError, 0x3D),
         (h("21 00 00"), ShortReportError, 0x21),
     ],
 )

@@ -14,10 +14,13 @@ from wiimocapd.wiimote.calibration import (
 )
 from wiimocapd.wiimote.extension import ExtensionKind
 from wiimocapd.wiimote.session import (
+    EXT_INIT_ATTEMPTS,
     AccelSample,
     BatteryStatus,
     CalibrationRead,
     ExtensionChanged,
+    ExtensionGaveUp,
+    ExtensionRetry,
     LinkRecovered,
     LinkStale,
     ReconnectNeeded,
@@ -254,7 +257,7 @@ def test_bring_up_without_extension_is_byte_exact() -> None:
     assert s.calibration is not None and s.calibration.zero == (531, 520, 536)
     assert s.calibration.source == "eeprom_0x16"
     assert s.extension is ExtensionKind.NONE and s.mode == 0x31
-    assert h.of(BatteryStatus) == [BatteryStatus(0xC0, 0xC0 / 255, False)]
+    assert h.of(BatteryStatus) == [BatteryStatus(0xC0, 0xC0 / 0xC8, False)]
     assert h.of(CalibrationRead) == [CalibrationRead("remote", s.calibration)]
     assert h.of(Streaming) == [Streaming(0x31)]
     assert_one_memory_request_in_flight(h.log, TIMEOUT_S)
@@ -358,7 +361,7 @@ def test_unpadded_clone_calibration_reply_is_used() -> None:
 
 
 @pytest.mark.parametrize(("code", "reason"), [(7, "nack"), (8, "invalid_address")])
-def test_extension_id_error_means_no_extension(code: int, reason: str) -> None:
+def test_extension_id_error_streams_the_remote_and_retries(code: int, reason: str) -> None:
     def override(out: bytes, n: int) -> list[bytes] | None:
         return [read_reply(0x00FA, b"", error=code)] if out == READ_EXT_ID else None
 
@@ -368,6 +371,10 @@ def test_extension_id_error_means_no_extension(code: int, reason: str) -> None:
     assert h.of(ReplyError) == [ReplyError(0xA400FA, code, reason)]
     assert h.session.extension is ExtensionKind.NONE and h.session.mode == 0x31
     assert h.session.stats.unusable["error_code"] == 1
+    h.run_for(10.0)  # every attempt fails the same way: 12 of them, then it gives up
+    assert h.sent.count(READ_EXT_ID) == EXT_INIT_ATTEMPTS
+    assert len(h.of(ExtensionRetry)) == EXT_INIT_ATTEMPTS - 1 and len(h.of(ExtensionGaveUp)) == 1
+    assert h.session.extension is ExtensionKind.NONE and h.session.mode == 0x31
 
 
 def test_lost_reply_is_retried_after_timeout() -> None:
@@ -445,7 +452,8 @@ def test_unmatched_replies_are_counted_and_ignored() -> None:
     assert s.outgoing() == [RESET, bytes([0x11, 0x10]), STATUS_REQ, READ_CAL]
     s.receive(read_reply(0x00FA, NUNCHUK_ID), 0.02)  # wrong address
     s.receive(ack(0x16), 0.02)  # no write pending
-    assert s.stats.unusable["unmatched"] == 2
+    assert s.stats.foreign == {"address": 1, "not_our_request": 1}
+    assert not s.stats.unusable  # foreign replies are not lost data
     assert s.state is SessionState.READING_CALIBRATION and s.memory_request_in_flight
     s.receive(read_reply(0x0016, XWIIMOTE_CAL), 0.03)
     assert s.state is SessionState.STREAMING and s.outgoing() == [MODE_31]
@@ -454,10 +462,11 @@ def test_unmatched_replies_are_counted_and_ignored() -> None:
 def test_decode_errors_are_counted_never_raised() -> None:
     s = WiimoteSession(0)
     s.start(0.0)
-    for data in [b"", b"\x00", b"\x31\x00", b"\x31" + bytes(6), b"\x21\x00\x00\x50\x00\xfa\x00"]:
+    for data in [b"", b"\x00", b"\x31\x00", b"\x21\x00\x00\x50\x00\xfa\x00"]:
         assert s.receive(data, 0.01) == []
+    assert s.receive(b"\x31" + bytes(6), 0.01) == []  # padded: a report (not calibrated yet)
     u = s.stats.unusable
-    assert (u["short"], u["unknown_id"], u["oversized"]) == (3, 1, 1)
+    assert (u["short"], u["unknown_id"], sum(u.values())) == (3, 1, 4)
     assert s.stats.reports_by_id[0x31] == 2 and s.stats.reports_by_id[0x21] == 1
 
 
@@ -501,9 +510,9 @@ def test_mode_is_resent_after_every_status_report() -> None:
     n = len(h.sent)
     for i in range(5):
         ev = h.feed(status(True, battery=0x80 - i))
-        assert ev == [BatteryStatus(0x80 - i, (0x80 - i) / 255, False)]
-    assert h.sent[n:] == [MODE_35] * 5
-    assert h.session.battery == BatteryStatus(0x7C, 0x7C / 255, False)
+        assert ev == [BatteryStatus(0x80 - i, (0x80 - i) / 0xC8, False)]
+    assert [out for out in h.sent[n:] if out[0] == 0x12] == [MODE_35] * 5
+    assert h.session.battery == BatteryStatus(0x7C, 0x7C / 0xC8, False)
 
 
 def test_status_during_bring_up_does_not_break_it() -> None:
@@ -628,7 +637,9 @@ def test_extension_id_all_ff_is_re_read_then_not_ready() -> None:
     remote = FakeRemote(extension=True, ext_regs={0xA400FA: b"\xff" * 6})
     h = bring_up(remote)
     assert h.sent.count(READ_EXT_ID) == 4 and h.sent[-1] == MODE_31
-    assert h.session.extension is ExtensionKind.NOT_READY
+    assert h.of(ExtensionRetry) == [ExtensionRetry(1, 0.1, "not_ready")]
+    h.run_for(12.0)
+    assert h.session.extension is ExtensionKind.NOT_READY and h.of(ExtensionGaveUp)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -637,10 +648,14 @@ def test_extension_id_all_ff_is_re_read_then_not_ready() -> None:
 
 def test_periodic_status_request() -> None:
     h = bring_up(status_interval_s=10.0)
-    h.remote.stream_period_s = 0.1  # keep the test fast; the watchdog allows 0.2 s
+    h.remote.stream_period_s = 0.02  # 2 report periods: faster test, no silent-stream re-send
     h.run_for(35.0)
     assert h.sent.count(STATUS_REQ) == 1 + 3
-    # every periodic 0x20 reply was followed by the mode
+    # every periodic 0x20 reply was followed by the mode, and nothing else re-sent it
+    replies = [i for i, (d, _t, data) in enumerate(h.log) if d == "in" and data[0] == 0x20]
+    assert len(replies) == 4
+    for i in replies[1:]:
+        assert next(data for d, _t, data in h.log[i:] if d == "out") == MODE_31
     assert h.sent.count(MODE_31) == 1 + 3
     assert not h.of(LinkStale)
 
@@ -690,8 +705,11 @@ def test_rumble_bit_in_every_report() -> None:
     assert h.sent[0] == bytes([0x12, 0x01, 0x30]) and h.sent[-1] == bytes([0x12, 0x05, 0x35])
     h.session.set_rumble(False)
     assert h.session.outgoing() == [bytes([0x10, 0x00])]
-    h.feed(status(True))
-    assert h.sent[-1] == MODE_35
+    n = len(h.sent)
+    h.feed(status(True, leds=0b0100))  # not asked for: the mode, and the id is checked again
+    assert h.sent[n:] == [MODE_35, READ_EXT_ID]
+    h.feed(status(True, leds=0b0001))  # hid-wiimote lit LED1 at probe: slot 2's LED again
+    assert bytes([0x11, 0x40]) in h.sent[n + 2:]
 
 
 @pytest.mark.parametrize(
@@ -713,3 +731,66 @@ def test_session_refuses_a_wii_u_pro_controller() -> None:
     with pytest.raises(ValueError):
         WiimoteSession(0, product_id=0x0330, name="Nintendo RVL-CNT-01-UC")
     WiimoteSession(0, product_id=0x0330, name="Nintendo RVL-CNT-01-TR")
+
+
+# ---------------------------------------------------------------------------------------------
+# reply matching details (the second master's side is in test_second_master.py)
+
+
+def _at_extension_id_read() -> WiimoteSession:
+    s = WiimoteSession(0)
+    s.start(0.0)
+    for t, data in [(0.01, status(True)), (0.02, read_reply(0x0016, XWIIMOTE_CAL)),
+                    (0.03, ack()), (0.04, ack())]:
+        s.receive(data, t)
+    assert s.outgoing()[-1] == READ_EXT_ID and s.state is SessionState.READING_EXTENSION_ID
+    return s
+
+
+def test_a_longer_chunk_than_asked_is_cut_to_the_request() -> None:
+    s = _at_extension_id_read()
+    s.receive(read_reply(0x00FA, NUNCHUK_ID + b"\x5a" * 10), 0.05)  # a clone answers 16 bytes
+    assert s.extension is ExtensionKind.NUNCHUK and s.outgoing() == [READ_EXT_CAL]
+
+
+def test_a_shorter_reply_at_our_address_is_someone_elses() -> None:
+    s = _at_extension_id_read()
+    s.receive(read_reply(0x00FA, NUNCHUK_ID[:2]), 0.05)
+    assert s.stats.foreign == {"size": 1} and s.memory_request_in_flight
+    s.receive(read_reply(0x00FA, NUNCHUK_ID), 0.06)
+    assert s.extension is ExtensionKind.NUNCHUK
+
+
+def test_busy_as_real_remotes_send_it_is_retried() -> None:
+    s = _at_extension_id_read()
+    s.receive(bytes([0x22, 0x00, 0x00, 0x17, 0x04]), 0.05)  # "22 .. 17 04": read refused, busy
+    assert not s.memory_request_in_flight and s.outgoing() == []
+    s.poll(0.05 + 0.049)
+    assert s.outgoing() == []
+    s.poll(0.05 + 0.051)
+    assert s.outgoing() == [READ_EXT_ID] and s.stats.retries == 1
+
+
+def test_foreign_replies_and_mode_re_sends_are_debug_notices() -> None:
+    from wiimocapd.controller import Notice
+    from wiimocapd.wiimote.session import ForeignReply, ModeReasserted
+
+    s = _at_extension_id_read()
+    (ev,) = s.receive(ack(), 0.05)  # a write ack while we read
+    assert isinstance(ev, ForeignReply) and isinstance(ev, Notice) and ev.level == "debug"
+    assert ev.event == "foreign_reply" and ev.fields() == {"report": "0x22",
+                                                           "why": "not_our_request"}
+    note = ModeReasserted(0x35, 0x30)
+    assert note.fields() == {"mode": "0x35", "seen": "0x30"} and note.level == "debug"
+
+
+def test_session_factory_takes_the_devices_identity() -> None:
+    import dataclasses
+
+    from wiimocapd.wiimote.identity import wiimote_info
+
+    s = WiimoteSession.for_device(3, wiimote_info(plus=True), stale_after_s=0.5)
+    assert (s.slot, s.product_id, s.stale_after_s) == (3, 0x0330, 0.5)
+    pro = dataclasses.replace(wiimote_info(plus=True), name="Nintendo RVL-CNT-01-UC")
+    with pytest.raises(ValueError, match="not a Wii Remote"):
+        WiimoteSession.for_device(0, pro)

@@ -1,22 +1,36 @@
-"""One controller in the capture pipeline: its transport, its driver session, its two sensors.
+"""One controller in the capture pipeline: its transport, its driver session, its sensors.
 
 :class:`ControllerLink` holds the only I/O of a controller (``transport.read/write``); the
-protocol decisions live in :class:`~wiimocapd.wiimote.session.WiimoteSession`. The same link runs
-under the live reader thread and under the offline (replay / simulation) driver.
+protocol decisions live in a session made by its ``session_factory`` (for a Wii Remote
+:meth:`~wiimocapd.wiimote.session.WiimoteSession.for_device`), which speaks the
+controller-neutral protocol of :mod:`wiimocapd.controller`. The same link runs under the live
+reader thread and under the offline (replay / simulation) driver.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import structlog
 
+from ..controller import (
+    AccelSample,
+    BatteryStatus,
+    ControllerSession,
+    LinkRecovered,
+    LinkStale,
+    Notice,
+    ReconnectNeeded,
+    SensorPresence,
+    SessionEvent,
+    SessionFactory,
+    Streaming,
+)
 from ..errors import TransportError
 from ..transports.base import TimedReport, Transport
-from ..wiimote import session as ses
 from .snapshot import SnapshotBuffer
 
 TransportOpener = Callable[[], Transport]
@@ -58,8 +72,11 @@ class ControllerLink:
         Player slot 0..3 (sets the LED).
     buffer : SnapshotBuffer
         Where calibrated samples go.
-    remote_sensor, nunchuk_sensor : int or None
-        Frame index of this controller's Wii Remote and Nunchuk sensors (None: not used).
+    sensors : mapping of str to int or None
+        Frame index of each of the controller's sensors by the session's name for it (a Wii
+        Remote's ``"remote"`` and ``"nunchuk"``); None or absent: not in the frame.
+    session_factory : callable
+        ``factory(slot, transport.info, **session_kwargs)`` -> the controller's session.
     opener : callable, optional
         Returns a fresh transport (reconnect path); raises TransportError when unavailable.
     transport : Transport, optional
@@ -68,20 +85,20 @@ class ControllerLink:
         Called with every input report (``record`` writes them to a file).
     """
 
-    def __init__(self, slot: int, buffer: SnapshotBuffer, *, remote_sensor: int | None,
-                 nunchuk_sensor: int | None, opener: TransportOpener | None = None,
-                 transport: Transport | None = None,
+    def __init__(self, slot: int, buffer: SnapshotBuffer, *,
+                 sensors: Mapping[str, int | None], session_factory: SessionFactory,
+                 opener: TransportOpener | None = None, transport: Transport | None = None,
                  on_report: Callable[[int, TimedReport], None] | None = None,
                  session_kwargs: dict[str, Any] | None = None, log: Any = None) -> None:
         self.slot = slot
         self.buffer = buffer
-        self.remote_sensor = remote_sensor
-        self.nunchuk_sensor = nunchuk_sensor
+        self.sensors = dict(sensors)
+        self.session_factory = session_factory
         self.opener = opener
         self.transport = transport
         self.on_report = on_report
         self.session_kwargs = dict(session_kwargs or {})
-        self.session: ses.WiimoteSession | None = None
+        self.session: ControllerSession | None = None
         self.stats = LinkStats()
         self.serial = transport.info.serial if transport is not None else ""
         self.log = (log or structlog.get_logger("wiimocapd.capture")).bind(slot=slot)
@@ -98,13 +115,14 @@ class ControllerLink:
             raise TransportError(f"slot {self.slot}: no transport")
         info = self.transport.info
         self.serial = info.serial or self.serial
-        self.session = ses.WiimoteSession(self.slot, product_id=info.product_id, name=info.name,
-                                          **self.session_kwargs)
+        self.session = self.session_factory(self.slot, info, **self.session_kwargs)
         self.session.start(t)
         self.stats.connects += 1
         self.stats.state = "bringup"
         self.stats.last_report_t = None
-        self.log.info("wiimote_connected", serial=self.serial, name=info.name, path=info.path)
+        self.stats.extra["driver"] = info.driver or "unknown"
+        self.log.info("wiimote_connected", serial=self.serial, name=info.name, path=info.path,
+                      driver=info.driver or "unknown")
         self.flush()
 
     def try_reconnect(self, t: float, interval_s: float = 1.0) -> bool:
@@ -133,7 +151,7 @@ class ControllerLink:
         self.stats.losses += 1
         self.stats.state = "disconnected"
         self.last_attempt_t = t
-        self._set_connected(remote=False, nunchuk=False)
+        self._set_all(False)
         self.log.warning("wiimote_lost", serial=self.serial, reason=reason)
 
     # -- data path ---------------------------------------------------------------------------
@@ -194,39 +212,46 @@ class ControllerLink:
 
     # -- events --------------------------------------------------------------------------------
     def _set_connected(self, *, remote: bool | None = None, nunchuk: bool | None = None) -> None:
-        if remote is not None and self.remote_sensor is not None:
-            self.buffer.set_connected(self.remote_sensor, remote)
-        if nunchuk is not None and self.nunchuk_sensor is not None:
-            self.buffer.set_connected(self.nunchuk_sensor, nunchuk)
+        if remote is not None:
+            self._set_sensor("remote", remote)
+        if nunchuk is not None:
+            self._set_sensor("nunchuk", nunchuk)
 
-    def _dispatch(self, events: list[Any], t: float | None = None) -> None:
+    def _set_sensor(self, sensor: str, connected: bool) -> None:
+        idx = self.sensors.get(sensor)
+        if idx is not None:
+            self.buffer.set_connected(idx, connected)
+
+    def _set_all(self, connected: bool) -> None:
+        for name in self.sensors:
+            self._set_sensor(name, connected)
+
+    def _dispatch(self, events: list[SessionEvent], t: float | None = None) -> None:
         for ev in events:
-            if isinstance(ev, ses.AccelSample):
-                idx = self.remote_sensor if ev.sensor == "remote" else self.nunchuk_sensor
-                if idx is not None:
-                    self.buffer.add(idx, ev.t, ev.accel_g)
-            elif isinstance(ev, ses.ExtensionChanged):
-                kind = getattr(ev.kind, "name", str(ev.kind)).lower()
-                self.stats.extension = kind
-                if kind != "nunchuk":
-                    self._set_connected(nunchuk=False)
-                self.log.info("extension_changed", extension=kind)
-            elif isinstance(ev, ses.BatteryStatus):
-                self.stats.battery, self.stats.battery_low = ev.fraction, ev.low
-            elif isinstance(ev, ses.Streaming):
-                self.stats.state = "streaming"
-                self.log.info("mode_set", mode=f"0x{int(ev.mode):02x}")
-            elif isinstance(ev, ses.LinkStale):
-                self.stats.state = "stale"
-                self._set_connected(remote=False, nunchuk=False)
-                self.log.warning("link_stale", gap_ms=round(ev.gap_s * 1000))
-            elif isinstance(ev, ses.LinkRecovered):
-                self.stats.state = "streaming"
-                self.log.info("link_recovered")
-            elif isinstance(ev, ses.ReconnectNeeded):
-                self.lose(ev.t, f"no report for {ev.gap_s:.1f} s")
-                return
-            elif isinstance(ev, ses.CalibrationRead):
-                self.log.info("calibration_read", which=str(ev.which))
-            elif isinstance(ev, ses.ReplyError):
-                self.log.debug("reply_error", address=f"0x{ev.address:06x}", code=ev.error_code)
+            match ev:
+                case AccelSample():
+                    idx = self.sensors.get(ev.sensor)
+                    if idx is not None:
+                        self.buffer.add(idx, ev.t, ev.accel_g)
+                case SensorPresence():
+                    self.stats.extension = ev.detail
+                    if not ev.present:
+                        self._set_sensor(ev.sensor, False)
+                    self.log.info("extension_changed", extension=ev.detail)
+                case BatteryStatus():
+                    self.stats.battery, self.stats.battery_low = ev.fraction, ev.low
+                case Streaming():
+                    self.stats.state = "streaming"
+                    self.log.info("mode_set", mode=f"0x{int(ev.mode):02x}")
+                case LinkStale():
+                    self.stats.state = "stale"
+                    self._set_all(False)
+                    self.log.warning("link_stale", gap_ms=round(ev.gap_s * 1000))
+                case LinkRecovered():
+                    self.stats.state = "streaming"
+                    self.log.info("link_recovered")
+                case ReconnectNeeded():
+                    self.lose(ev.t, f"no report for {ev.gap_s:.1f} s")
+                    return
+                case Notice():
+                    getattr(self.log, ev.level)(ev.event, **ev.fields())

@@ -25,7 +25,9 @@ from ..errors import TransportError
 from ..transports.base import Clock, MonotonicClock, TimedReport, Transport, VirtualClock
 from ..transports.recording import Recording, RecordingWriter, read_recording
 from ..transports.replay import replay_transports
-from ..transports.simulated import AccelSource, SimulatedWiimote
+from ..transports.simulated import KERNEL_DRIVERS, AccelSource, SimulatedWiimote
+from ..wiimote.identity import is_wii_remote_info
+from ..wiimote.session import WiimoteSession
 from .link import ControllerLink
 from .pipeline import SlotSensors, run_timeline
 from .snapshot import SensorFrame, SnapshotBuffer
@@ -37,13 +39,18 @@ ReportHook = Callable[[int, TimedReport], None]
 #: Link halves of the error models, as keyword arguments of SimulatedWiimote. "realistic" is the
 #: link half of ``wiimocapd.sensors.profiles`` "realistic" (jitter 2 ms, 2 % loss, a 50 ms stall
 #: every ~5 s, rare spikes); kept here so capture does not depend on the synthesis package.
+#: "harsh" adds a loose Nunchuk plug: 2 % of writes to it refused, half inserted for 0.5 s.
 LINK_PROFILES: dict[str, dict[str, float]] = {
     "ideal": {},
     "realistic": {"jitter_s": 0.002, "loss": 0.02, "burst_rate_hz": 0.2, "burst_ms": 50.0,
                   "spike_rate": 2e-4, "noise_raw": 0.5},
     "harsh": {"jitter_s": 0.004, "loss": 0.08, "burst_rate_hz": 0.5, "burst_ms": 120.0,
-              "spike_rate": 1e-3, "reply_loss": 0.05, "noise_raw": 1.0},
+              "spike_rate": 1e-3, "reply_loss": 0.05, "noise_raw": 1.0,
+              "ext_nack_rate": 0.02, "ext_settle_s": 0.5},
 }
+#: A third-party remote on the realistic link: every input report zero-padded to 22 bytes
+#: (clones and some stacks hand out full-size buffers; PROTOCOL §1.10, §7).
+LINK_PROFILES["clone"] = {**LINK_PROFILES["realistic"], "pad_reports_to": 22}
 
 
 def default_config() -> Config:
@@ -70,6 +77,14 @@ def slot_sensors(config: Config | None = None, sensor_names: Sequence[str] | Non
         return names.index(name) if name in names else None
 
     return [SlotSensors(s.slot, pos(s.remote), pos(s.nunchuk)) for s in cfg.controllers.slots]
+
+
+def wiimote_link(slot: int, buffer: SnapshotBuffer, remote: int | None, nunchuk: int | None,
+                 **kwargs: Any) -> ControllerLink:
+    """A link for one Wii Remote (+ Nunchuk), feeding frame positions ``remote``/``nunchuk``
+    (None: that sensor is not in the frame). ``kwargs`` go to ControllerLink."""
+    return ControllerLink(slot, buffer, sensors={"remote": remote, "nunchuk": nunchuk},
+                          session_factory=WiimoteSession.for_device, **kwargs)
 
 
 def session_kwargs(config: Config | None) -> dict[str, Any]:
@@ -128,9 +143,8 @@ def links_for_recording(recording: Recording, buffer: SnapshotBuffer,
         ss = slot_map.get(dev.index)
         if ss is None:
             continue
-        links.append(ControllerLink(ss.slot, buffer, remote_sensor=ss.remote,
-                                    nunchuk_sensor=ss.nunchuk, transport=transport,
-                                    on_report=on_report, session_kwargs=kwargs))
+        links.append(wiimote_link(ss.slot, buffer, ss.remote, ss.nunchuk, transport=transport,
+                                  on_report=on_report, session_kwargs=kwargs))
     return links
 
 
@@ -201,20 +215,26 @@ def arm_swing_source(slot: int, period_s: float = 2.4, amplitude_rad: float = 0.
 def simulated_controllers(n: int = 4, accel_source_factory: Callable[[int], AccelSource] | None
                           = None, *, clock: Clock | None = None, profile: str = "realistic",
                           seed: int = 0, nunchuk: bool | Sequence[bool] = True,
-                          **overrides: Any) -> list[SimulatedWiimote]:
+                          kernel: str | None = None, **overrides: Any) -> list[SimulatedWiimote]:
     """``n`` simulated Wii Remotes (index = slot), each with its own seed.
 
     Without ``clock`` every controller gets its own VirtualClock (pass ``[s.clock for s in sims]``
     as ``device_clocks`` to :func:`run_timeline`); pass ``MonotonicClock()`` for real time.
-    ``overrides`` replace single SimulatedWiimote keyword arguments of the profile.
+    ``kernel="hid-wiimote"`` binds the simulated kernel driver to every remote (its own requests
+    and mode changes beside ours; see :mod:`wiimocapd.transports.hid_wiimote`). ``overrides``
+    replace single SimulatedWiimote keyword arguments of the profile.
     """
     if profile not in LINK_PROFILES:
         raise ValueError(f"unknown link profile {profile!r}; known: {', '.join(LINK_PROFILES)}")
+    if kernel not in (None, *KERNEL_DRIVERS):
+        raise ValueError(f"unknown kernel driver {kernel!r}; known: {', '.join(KERNEL_DRIVERS)}")
     factory = accel_source_factory or arm_swing_source
     plugged = [nunchuk] * n if isinstance(nunchuk, bool) else list(nunchuk)
     sims = []
     for i in range(n):
         kwargs: dict[str, Any] = {**LINK_PROFILES[profile], **overrides}
+        if kernel not in (None, "none"):
+            kwargs["kernel"] = kernel
         sims.append(SimulatedWiimote(factory(i), clock=clock if clock is not None
                                      else VirtualClock(), index=i, nunchuk=plugged[i],
                                      random_state=seed * 1000 + i, **kwargs))
@@ -235,21 +255,20 @@ def simulated_links(sims: Sequence[SimulatedWiimote], buffer: SnapshotBuffer, *,
     links = []
     for slot, sim in enumerate(sims):
         ss = sensors.get(slot, SlotSensors(slot, None, None))
-        links.append(ControllerLink(slot, buffer, remote_sensor=ss.remote,
-                                    nunchuk_sensor=ss.nunchuk, transport=sim,
-                                    opener=sim_opener(sim), on_report=on_report,
-                                    session_kwargs=session_kwargs(cfg)))
+        links.append(wiimote_link(slot, buffer, ss.remote, ss.nunchuk, transport=sim,
+                                  opener=sim_opener(sim), on_report=on_report,
+                                  session_kwargs=session_kwargs(cfg)))
     return links
 
 
 def simulated_run(seconds: float | None, *, n: int = 4, config: Config | None = None,
-                  profile: str = "realistic", seed: int = 0,
+                  profile: str = "realistic", seed: int = 0, kernel: str | None = None,
                   on_report: ReportHook | None = None, **overrides: Any) -> CaptureRun:
     """A virtual-time rig: ``n`` simulators through :func:`run_timeline`, instantly and
     deterministically (``capture --simulate --fast``, fixtures, tests)."""
     cfg = config or default_config()
     buffer = SnapshotBuffer(cfg.controllers.sensor_names)
-    sims = simulated_controllers(n, profile=profile, seed=seed, **overrides)
+    sims = simulated_controllers(n, profile=profile, seed=seed, kernel=kernel, **overrides)
     links = simulated_links(sims, buffer, config=cfg, on_report=on_report)
     frames = run_timeline(links, buffer, rate_hz=cfg.capture.rate_hz, t_end=seconds,
                           device_clocks=[s.clock for s in sims],
@@ -267,15 +286,14 @@ def live_links(config: Config, buffer: SnapshotBuffer, *, scanner: Any = None,
     if scanner is None:
         from ..transports.hidraw import HidrawScanner  # imports hidapi only for live capture
 
-        scanner = HidrawScanner()
+        scanner = HidrawScanner(match=is_wii_remote_info)
     sensors = {s.slot: s for s in slot_sensors(config, buffer.sensor_names)}
     links = []
     for slot in config.controllers.slots:
         ss = sensors[slot.slot]
-        links.append(ControllerLink(slot.slot, buffer, remote_sensor=ss.remote,
-                                    nunchuk_sensor=ss.nunchuk,
-                                    opener=scanner.opener(slot.slot, slot.address),
-                                    on_report=on_report, session_kwargs=session_kwargs(config)))
+        links.append(wiimote_link(slot.slot, buffer, ss.remote, ss.nunchuk,
+                                  opener=scanner.opener(slot.slot, slot.address),
+                                  on_report=on_report, session_kwargs=session_kwargs(config)))
     return links
 
 
@@ -339,14 +357,14 @@ class ReportRecorder:
 
 def write_simulated_recording(out: TextIO, seconds: float, *, n: int = 4,
                               profile: str = "realistic", seed: int = 0,
-                              description: str = "", created: datetime | None = None,
-                              **overrides: Any) -> CaptureRun:
+                              kernel: str | None = None, description: str = "",
+                              created: datetime | None = None, **overrides: Any) -> CaptureRun:
     """Record a virtual-time simulated session to ``out`` (fixtures, ``record --simulate
     --fast``); returns the run, already exhausted, for its stats."""
     writer = RecordingWriter(out, t0=0.0, description=description, created=created)
     recorder = ReportRecorder(writer)
-    run = simulated_run(seconds, n=n, profile=profile, seed=seed, on_report=recorder,
-                        **overrides)
+    run = simulated_run(seconds, n=n, profile=profile, seed=seed, kernel=kernel,
+                        on_report=recorder, **overrides)
     recorder.bind(run.links)
     for _ in run.frames:
         pass

@@ -41,7 +41,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a human line per frame instead of ~10 per second")
     parser.add_argument("--profile", default="realistic", choices=sorted(sources.LINK_PROFILES),
                         help="link profile of --simulate (default: realistic)")
+    parser.add_argument("--kernel", default="none", choices=sources.KERNEL_DRIVERS,
+                        help="with --simulate: the kernel driver bound to each remote "
+                             "(hid-wiimote: its own requests and mode changes, as on a stock "
+                             "kernel; default: none)")
     parser.add_argument("--config", metavar="FILE", help="config file (default: /etc/wiimocapd)")
+
+
+def _kernel(args: argparse.Namespace) -> str | None:
+    """``--kernel``, which only a simulation can choose (live, the system decides)."""
+    if args.kernel != "none" and not args.simulate:
+        raise WiimocapError("--kernel needs --simulate (live remotes have the driver the system "
+                            "binds; wiimocapd logs it as controller_driver)")
+    return None if args.kernel == "none" else args.kernel
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -58,12 +70,14 @@ def _frames(args: argparse.Namespace, config: Config
         return run.frames, run.links, 0.0, None
     if args.simulate and args.fast:
         run = sources.simulated_run(args.seconds if args.seconds is not None else 10.0,
-                                    config=config, profile=args.profile)
+                                    config=config, profile=args.profile,
+                                    kernel=_kernel(args))
         return run.frames, run.links, 0.0, None
     buffer = SnapshotBuffer(config.controllers.sensor_names)
     clock = MonotonicClock()
     if args.simulate:
-        sims = sources.simulated_controllers(4, clock=clock, profile=args.profile)
+        sims = sources.simulated_controllers(4, clock=clock, profile=args.profile,
+                                             kernel=_kernel(args))
         links = sources.simulated_links(sims, buffer, config=config)
     else:
         links = sources.live_links(config, buffer)
@@ -97,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     config = _config(args)
     if args.fast and not (args.replay or args.simulate):
         raise WiimocapError("--fast needs --replay or --simulate")
+    _kernel(args)
     frames, links, t0, live = _frames(args, config)
     names = config.controllers.sensor_names
     out = sys.stdout

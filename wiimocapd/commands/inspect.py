@@ -2,8 +2,9 @@
 
 The calibration is not guessed from the bytes: each device's recorded reports are run through
 the real driver session (:class:`~wiimocapd.wiimote.session.WiimoteSession`) at their recorded
-times, so ``inspect`` shows exactly what ``capture --replay`` will use. Replies the session cannot
-use (short, oversized, error codes, unmatched) are counted, not fatal; a malformed file is.
+times, so ``inspect`` shows exactly what ``capture --replay`` will use. Reports the session cannot
+use (short, error codes) are counted, not fatal, and so are foreign replies (answers to requests
+of another master such as hid-wiimote, or late duplicates); a malformed file is fatal.
 """
 
 from __future__ import annotations
@@ -104,8 +105,8 @@ def inspect_device(recording: Recording, dev: RecordedDevice) -> dict[str, Any]:
                           "nunchuk": _calibration(session.nunchuk_calibration)}
     out["accel_g"] = {k: v.summary() for k, v in samples.items()}
     out["unusable"] = {k: st.unusable.get(k, 0) for k in
-                       ("short", "oversized", "unknown_id", "malformed", "error_code",
-                        "unmatched", "bad_calibration")}
+                       ("short", "unknown_id", "malformed", "error_code", "bad_calibration")}
+    out["foreign_replies"] = sum(st.foreign.values())
     out["reply_errors"] = reply_errors
     out["timeouts"], out["retries"] = st.timeouts, st.retries
     return out
@@ -157,7 +158,8 @@ def format_text(report: dict[str, Any]) -> str:
         bad = {k: v for k, v in d["unusable"].items() if v}
         lines.append("  unusable replies: " + (", ".join(f"{k} {v}" for k, v in bad.items())
                                                or "none")
-                     + f"; timeouts {d['timeouts']}, retries {d['retries']}")
+                     + f"; foreign replies {d['foreign_replies']}; timeouts {d['timeouts']}, "
+                       f"retries {d['retries']}")
     return "\n".join(lines)
 
 

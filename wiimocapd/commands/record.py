@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --simulate: run on virtual time, as fast as possible")
     parser.add_argument("--profile", default="realistic", choices=sorted(sources.LINK_PROFILES),
                         help="link profile of --simulate (default: realistic)")
+    parser.add_argument("--kernel", default="none", choices=sources.KERNEL_DRIVERS,
+                        help="with --simulate: the kernel driver bound to each remote "
+                             "(hid-wiimote: its replies are recorded too; default: none)")
     parser.add_argument("--config", metavar="FILE", help="config file (default: /etc/wiimocapd)")
 
 
@@ -48,6 +51,9 @@ def run(args: argparse.Namespace) -> int:
         raise WiimocapError("--fast needs --simulate (real controllers run in real time)")
     if args.fast and args.seconds is None:
         raise WiimocapError("--simulate --fast needs --seconds")
+    if args.kernel != "none" and not args.simulate:
+        raise WiimocapError("--kernel needs --simulate")
+    kernel = None if args.kernel == "none" else args.kernel
     out_path = Path(args.out)
     try:
         fileobj = open(out_path, "w", encoding="utf-8", newline="\n")
@@ -57,15 +63,17 @@ def run(args: argparse.Namespace) -> int:
     with fileobj:
         if args.fast:
             run_ = sources.write_simulated_recording(
-                fileobj, args.seconds, profile=args.profile,
-                description=f"wiimocapd record --simulate --fast ({args.profile} link)")
+                fileobj, args.seconds, profile=args.profile, kernel=kernel,
+                description=f"wiimocapd record --simulate --fast ({args.profile} link"
+                            + (f", {kernel} bound)" if kernel else ")"))
             n = sum(lk.stats.reports for lk in run_.links)
             log.info("recording_written", path=str(out_path), reports=n, seconds=args.seconds)
             return 0
-        return _record_live(args, fileobj, out_path, what)
+        return _record_live(args, fileobj, out_path, what, kernel)
 
 
-def _record_live(args: argparse.Namespace, fileobj: TextIO, out_path: Path, what: str) -> int:
+def _record_live(args: argparse.Namespace, fileobj: TextIO, out_path: Path, what: str,
+                 kernel: str | None = None) -> int:
     """Real-time recording through LiveCapture (hidraw, or simulators on the real clock)."""
     config = sources.default_config() if args.simulate and args.config is None \
         else load_config(args.config)
@@ -76,7 +84,8 @@ def _record_live(args: argparse.Namespace, fileobj: TextIO, out_path: Path, what
                              description=f"wiimocapd record ({what} controllers)")
     recorder = sources.ReportRecorder(writer)
     if args.simulate:
-        sims = sources.simulated_controllers(4, clock=clock, profile=args.profile)
+        sims = sources.simulated_controllers(4, clock=clock, profile=args.profile,
+                                             kernel=kernel)
         links = sources.simulated_links(sims, buffer, config=config, on_report=recorder)
     else:
         links = sources.live_links(config, buffer, on_report=recorder)

@@ -32,7 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replay as fast as possible instead of as recorded")
     parser.add_argument("--loop", action="store_true", help="replay the recording again and again")
     parser.add_argument("--profile", default="realistic",
-                        help="link error profile of --simulate: ideal, realistic, harsh")
+                        help="link error profile of --simulate: ideal, realistic, harsh, clone")
+    parser.add_argument("--kernel", default="none", choices=("none", "hid-wiimote"),
+                        help="with --simulate: the kernel driver bound to each remote "
+                             "(default: none)")
     parser.add_argument("--model", metavar="FILE", help="pose model .npz (overrides model.path)")
     parser.add_argument("--pub", metavar="ENDPOINT", action="append", default=None,
                         help="bind here instead of publish.endpoints (repeatable), "
@@ -55,10 +58,13 @@ def run(args: argparse.Namespace) -> int:
     """Start the daemon in this process; returns when it stops."""
     if (args.fast or args.loop) and not args.replay:
         raise WiimocapError("--fast and --loop need --replay")
+    if args.kernel != "none" and not args.simulate:
+        raise WiimocapError("--kernel needs --simulate")
     if args.seconds is not None and not args.seconds > 0:
         raise WiimocapError(f"--seconds: expected > 0, got {args.seconds}")
     spec = SourceSpec(replay=args.replay, fast=args.fast, loop=args.loop,
-                      simulate=args.simulate, profile=args.profile)
+                      simulate=args.simulate, profile=args.profile,
+                      kernel=None if args.kernel == "none" else args.kernel)
     return run_daemon(config_path=args.config, overrides=overrides_of(args), spec=spec,
                       cli_model=args.model, seconds=args.seconds,
                       wait_subscriber_s=args.wait_subscriber)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import structlog
 
-from ..capture.link import ControllerLink
+from ..capture.sources import wiimote_link
 from ..capture.pipeline import run_timeline
 from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..errors import SyncError
@@ -28,8 +28,7 @@ def replay_frames(recording: Recording, layout: SensorLayout = DEFAULT_LAYOUT
     links = []
     for slot, tr in enumerate(replay_transports(recording)):
         r_idx, n_idx = layout.slot_sensors(slot)
-        links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
-                                    transport=tr))
+        links.append(wiimote_link(slot, buffer, r_idx, n_idx, transport=tr))
     with structlog.testing.capture_logs():
         return list(run_timeline(links, buffer, t_begin=0.0))
 

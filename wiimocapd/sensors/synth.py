@@ -17,7 +17,7 @@ import numpy as np
 import structlog
 from numpy.typing import NDArray
 
-from ..capture.link import ControllerLink
+from ..capture.sources import wiimote_link
 from ..capture.pipeline import run_timeline
 from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..transports.base import TimedReport, VirtualClock
@@ -139,8 +139,8 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
             spike_rate=profile.spike_rate, random_state=int(rng.integers(1 << 31)))
         if writer is not None:
             writer.add_device(sim.info)
-        links.append(ControllerLink(slot, buffer, remote_sensor=r_idx, nunchuk_sensor=n_idx,
-                                    transport=sim, on_report=on_report))
+        links.append(wiimote_link(slot, buffer, r_idx, n_idx, transport=sim,
+                                  on_report=on_report))
         clocks.append(clock)
     t_end = take.times[-1] + offset_s + LEAD_S
     with structlog.testing.capture_logs():  # per-device bring-up logs are noise here

@@ -1,4 +1,7 @@
-"""The one interface every transport (hidraw, replay, simulated) implements."""
+"""The one interface every transport (hidraw, replay, simulated) implements; controller-neutral.
+
+Which devices are Wii Remotes is :mod:`wiimocapd.wiimote.identity`'s business, not a transport's.
+"""
 
 from __future__ import annotations
 
@@ -6,23 +9,29 @@ import time
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-VENDOR_NINTENDO = 0x057E
-PRODUCT_RVL_CNT_01 = 0x0306  # Wii Remote (Gen 1 / early RVL-036)
-PRODUCT_RVL_CNT_01_TR = 0x0330  # Wii Remote Plus; also the Wii U Pro Controller (-UC): filter by name
-WIIMOTE_PRODUCTS = (PRODUCT_RVL_CNT_01, PRODUCT_RVL_CNT_01_TR)
-BUS_BLUETOOTH = 0x0005
+# Linux bus numbers (include/uapi/linux/input.h), as hid-recorder's ``I:`` line and hid-replay
+# use them; hidapi's own ``bus_type`` enum numbers the same buses differently.
+BUS_USB = 0x03
+BUS_BLUETOOTH = 0x05
+BUS_I2C = 0x18
+BUS_SPI = 0x1C
 
 
 @dataclass(frozen=True)
 class DeviceInfo:
-    """Identity of one controller. ``serial`` is its Bluetooth address, stable across reconnects."""
+    """Identity of one controller. ``serial`` is its Bluetooth address, stable across reconnects.
 
-    name: str = "Nintendo RVL-CNT-01"
-    vendor_id: int = VENDOR_NINTENDO
-    product_id: int = PRODUCT_RVL_CNT_01
+    ``bus`` is the Linux bus number (5 = Bluetooth); ``driver`` the kernel HID driver bound to
+    the device when known (``wiimote`` = hid-wiimote, ``hid-generic``), else "".
+    """
+
+    name: str = ""
+    vendor_id: int = 0
+    product_id: int = 0
     bus: int = BUS_BLUETOOTH
     serial: str = ""
     path: str = ""
+    driver: str = ""
 
 
 @dataclass(frozen=True)

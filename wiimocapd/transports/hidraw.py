@@ -7,6 +7,7 @@ to ``hid`` only when ``hidraw`` is missing (a source build with HIDAPI_WITH_HIDR
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import time
@@ -18,16 +19,17 @@ from typing import Any
 import structlog
 
 from ..errors import TransportError
-from ..wiimote.session import is_wii_remote
-from .base import (
-    BUS_BLUETOOTH,
-    VENDOR_NINTENDO,
-    DeviceInfo,
-    TimedReport,
-)
+from .base import BUS_BLUETOOTH, BUS_I2C, BUS_SPI, BUS_USB, DeviceInfo, TimedReport
 
 MAX_INPUT_LEN = 22  # report id + the longest input payload (21 bytes) [XE rdesc]
+# hidapi's hid_bus_type (HID_API_BUS_USB = 1, _BLUETOOTH = 2, _I2C = 3, _SPI = 4) -> the Linux bus
+# numbers DeviceInfo (and hid-recorder's "I:" line) use [HA hidapi.h, linux/input.h]
+HIDAPI_BUS_TO_LINUX = {1: BUS_USB, 2: BUS_BLUETOOTH, 3: BUS_I2C, 4: BUS_SPI}
+HID_WIIMOTE = "wiimote"  # hid-wiimote's driver name under /sys/bus/hid/drivers
 log = structlog.get_logger("wiimocapd.hidraw")
+
+#: ``match(info) -> bool``: whether an enumerated device is a controller this caller drives.
+DeviceMatcher = Callable[[DeviceInfo], bool]
 
 
 def load_backend() -> ModuleType:
@@ -57,32 +59,45 @@ def kernel_driver(path: str) -> str | None:
         return None
 
 
-def warn_if_kernel_driver(path: str) -> bool:
-    """Warn when hid-wiimote is bound: it re-sends its own reporting mode after every status
-    report and polls MotionPlus, fighting us (PROTOCOL.md section 2.2)."""
-    driver = kernel_driver(path)
-    if driver == "wiimote":
-        log.warning("hid_wiimote_bound", path=path,
-                    hint="blacklist hid_wiimote (systemd/wiimocapd-modprobe.conf) or unbind it: "
-                         "echo <dev> > /sys/bus/hid/drivers/wiimote/unbind")
-        return True
-    return False
+def report_kernel_driver(info: DeviceInfo) -> str:
+    """Log which kernel driver holds the device (``controller_driver``) and return its name.
+
+    hid-wiimote bound is the normal case on a stock kernel: it is the only driver that gives a
+    Wii Remote a hidraw node (hid-generic refuses devices with a special driver), and wiimocapd
+    tolerates its traffic. Its input nodes (evdev) stay unused by wiimocapd.
+    """
+    driver = info.driver or kernel_driver(info.path) or "unknown"
+    if driver == HID_WIIMOTE:
+        log.info("controller_driver", path=info.path, serial=info.serial, driver="hid-wiimote",
+                 note="kernel driver bound beside wiimocapd (supported): its requests and "
+                      "report-mode changes are tolerated")
+    else:
+        log.info("controller_driver", path=info.path, serial=info.serial, driver=driver)
+    return driver
 
 
-def enumerate_wiimotes(backend: ModuleType | None = None) -> list[DeviceInfo]:
-    """All Wii Remotes hidapi can see right now."""
+def linux_bus(hidapi_bus_type: Any) -> int:
+    """hidapi's ``bus_type`` as a Linux bus number; missing (old hidapi) means Bluetooth."""
+    if hidapi_bus_type is None:
+        return BUS_BLUETOOTH
+    return HIDAPI_BUS_TO_LINUX.get(int(hidapi_bus_type), 0)
+
+
+def enumerate_devices(match: DeviceMatcher, backend: ModuleType | None = None,
+                      vendor_id: int = 0) -> list[DeviceInfo]:
+    """Every device hidapi can see right now (of ``vendor_id``, 0 = any) that ``match`` takes."""
     backend = backend or load_backend()
     found = []
-    for d in backend.enumerate(VENDOR_NINTENDO, 0):
-        name = d.get("product_string") or ""
-        pid = int(d.get("product_id", 0))
-        if not is_wii_remote(pid, name):
-            continue
+    for d in backend.enumerate(vendor_id, 0):
         path = d.get("path", b"")
         path = path.decode(errors="replace") if isinstance(path, bytes) else str(path)
-        found.append(DeviceInfo(name=name or "Nintendo RVL-CNT-01", vendor_id=VENDOR_NINTENDO,
-                                product_id=pid, bus=int(d.get("bus_type", BUS_BLUETOOTH) or 0),
-                                serial=(d.get("serial_number") or "").upper(), path=path))
+        info = DeviceInfo(name=d.get("product_string") or "",
+                          vendor_id=int(d.get("vendor_id", 0) or 0),
+                          product_id=int(d.get("product_id", 0) or 0),
+                          bus=linux_bus(d.get("bus_type")),
+                          serial=(d.get("serial_number") or "").upper(), path=path)
+        if match(info):
+            found.append(info)
     return found
 
 
@@ -95,7 +110,7 @@ class HidrawTransport:
         self._backend = backend or load_backend()
         self._lock = threading.Lock()
         self._dev: Any = self._backend.device()
-        warn_if_kernel_driver(info.path)
+        self.info = dataclasses.replace(info, driver=report_kernel_driver(info))
         try:
             self._dev.open_path(info.path.encode())
         except PermissionError as err:
@@ -142,9 +157,13 @@ class HidrawScanner:
     """
 
     def __init__(self, backend: ModuleType | None = None,
-                 enumerate_fn: Callable[[], list[DeviceInfo]] | None = None) -> None:
+                 enumerate_fn: Callable[[], list[DeviceInfo]] | None = None, *,
+                 match: DeviceMatcher | None = None) -> None:
+        if enumerate_fn is None and match is None:
+            raise ValueError("HidrawScanner needs match= (which devices to take) or enumerate_fn")
         self._backend = backend
-        self._enumerate = enumerate_fn or (lambda: enumerate_wiimotes(self._backend))
+        self._enumerate = enumerate_fn or (
+            lambda: enumerate_devices(match, self._backend))  # type: ignore[arg-type]
         self.claimed: dict[int, str] = {}
         self._lock = threading.Lock()
 

@@ -1,10 +1,14 @@
 """A simulated Wii Remote + Nunchuk that answers output reports the way the hardware does.
 
-This is an independent implementation of the *device* side of PROTOCOL.md §1 (it must not share
-code with ``wiimocapd.wiimote``, the host side, so that each tests the other). It encodes input
-reports, decodes output reports, keeps an EEPROM and the I²C register files of the extension,
-MotionPlus and IR camera, and streams data reports from a pluggable acceleration source. Time comes
-from an injected Clock: with a VirtualClock a whole session runs instantly and deterministically.
+This is an independent implementation of the *device* side of PROTOCOL.md §1 (it shares no
+protocol code with ``wiimocapd.wiimote``, the host side, so that each tests the other; only the
+device identity comes from there). It encodes input reports, decodes output reports, keeps an
+EEPROM and the I²C register files of the extension, MotionPlus and IR camera, and streams data
+reports from a pluggable acceleration source. Reports reach the host through a
+:class:`~wiimocapd.transports.impairments.LinkImpairments`; with ``kernel="hid-wiimote"`` the
+kernel driver (:mod:`wiimocapd.transports.hid_wiimote`) sees the same reports and sends its own
+requests. Time comes from an injected Clock: with a VirtualClock a whole session runs instantly and
+deterministically.
 
 Modelling choices where the sources are silent are marked **[model]** in the comments.
 """
@@ -21,16 +25,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from wiimocapd.errors import TransportError
-from wiimocapd.transports.base import (
-    PRODUCT_RVL_CNT_01,
-    PRODUCT_RVL_CNT_01_TR,
-    BUS_BLUETOOTH,
-    VENDOR_NINTENDO,
-    Clock,
-    DeviceInfo,
-    TimedReport,
-    VirtualClock,
-)
+from wiimocapd.transports.base import Clock, TimedReport, VirtualClock
+from wiimocapd.transports.hid_wiimote import DRIVER_NAME, HidWiimoteDriver
+from wiimocapd.transports.impairments import LinkImpairments
+from wiimocapd.wiimote.identity import wiimote_info
+
+#: Values of ``kernel``: the kernel HID drivers a simulated remote can have bound.
+KERNEL_DRIVERS = ("none", "hid-wiimote")
 
 #: ``accel_source(t) -> (wiimote_g, nunchuk_g or None)``: specific force in g, each in the
 #: device's own axes, at device time ``t`` (seconds on the simulator's clock). Any 3-sequence or
@@ -77,7 +78,6 @@ NUNCHUK_ONE_G_RAW = (718, 713, 721)
 NUNCHUK_STICK_CAL = (0xE4, 0x1C, 0x81, 0xE2, 0x1E, 0x7F)  # SXmax SXmin SXc SYmax SYmin SYc
 
 _IR_FILL = 0xFF  # IR camera off: its bytes read 0xFF [model, like "ext bytes 0xFF" in §1.4]
-_MIN_GAP_S = 1e-4  # reports leave one at a time over the link: keep arrivals ordered and distinct
 _REPLY_DELAY_S = 0.001  # **[model]** device-side time to answer 0x15 / ack a report
 _WRITE_DELAY_S = 0.002  # **[model]** an I²C/EEPROM write before its 0x22
 
@@ -204,6 +204,18 @@ class SimulatedWiimote:
     status_stops_reporting : bool
         Also stop data reporting after a *requested* 0x20 (the kernel's assumption, §7); by default
         only unsolicited (hot-plug) status reports stop it.
+    kernel : "none", "hid-wiimote" or HidWiimoteDriver, optional
+        A kernel driver bound beside the host: it sees every input report at its arrival and
+        sends its own requests and modes (:mod:`~wiimocapd.transports.hid_wiimote`).
+    ext_nack_rate : float
+        Probability that a write to the extension's registers is refused with error 7 (NACK),
+        as a loose or dirty Nunchuk plug does.
+    ext_settle_s : float
+        For this long after the extension is plugged (power-up included) it is half inserted:
+        the flag says connected, its registers read all 0xFF and writes to it are lost, so the
+        host must initialise it again once it answers [CW "partially inserted", WU].
+    pad_reports_to : int, optional
+        Zero-pad every input report to this many bytes (some clones send 22-byte reports).
     random_state : int or random.Random, optional
         Seed for every random fault; the same seed gives the same session.
     """
@@ -235,36 +247,43 @@ class SimulatedWiimote:
         read_latency_s: float = 0.003,
         read_chunk_s: float = 0.0015,
         status_stops_reporting: bool = False,
+        kernel: str | HidWiimoteDriver | None = None,
+        ext_nack_rate: float = 0.0,
+        ext_settle_s: float = 0.0,
+        pad_reports_to: int | None = None,
         random_state: int | random.Random | None = 0,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
-        for name, p in (("loss", loss), ("spike_rate", spike_rate), ("reply_loss", reply_loss)):
+        for name, p in (("spike_rate", spike_rate), ("ext_nack_rate", ext_nack_rate)):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
+        if ext_settle_s < 0:
+            raise ValueError(f"ext_settle_s must be >= 0, got {ext_settle_s}")
+        if pad_reports_to is not None and not 1 <= pad_reports_to <= 64:
+            raise ValueError(f"pad_reports_to must be 1..64, got {pad_reports_to}")
         self.accel_source: AccelSource = accel_source or default_accel_source
         self.clock: Clock = clock if clock is not None else VirtualClock()
-        self.info = DeviceInfo(
-            name="Nintendo RVL-CNT-01-TR" if plus else "Nintendo RVL-CNT-01",
-            vendor_id=VENDOR_NINTENDO,
-            product_id=PRODUCT_RVL_CNT_01_TR if plus else PRODUCT_RVL_CNT_01,
-            bus=BUS_BLUETOOTH,
-            serial=serial if serial is not None else f"00:1F:32:00:00:{index & 0xFF:02X}",
-            path=f"sim://{index}",
+        self._rng = (
+            random_state if isinstance(random_state, random.Random) else random.Random(random_state)
         )
+        self.link = LinkImpairments(self._rng, latency_s=latency_s, jitter_s=jitter_s, loss=loss,
+                                    reply_loss=reply_loss, burst_rate_hz=burst_rate_hz,
+                                    burst_ms=burst_ms)
+        self.kernel = self._kernel_driver(kernel, plus, random_state)
+        self.info = wiimote_info(
+            plus=plus, serial=serial if serial is not None else f"00:1F:32:00:00:{index & 0xFF:02X}",
+            path=f"sim://{index}", driver=DRIVER_NAME if self.kernel is not None else "")
         self.motionplus = plus if motionplus is None else motionplus
         self.rate_hz = float(rate_hz)
-        self.latency_s, self.jitter_s = float(latency_s), float(jitter_s)
-        self.loss, self.spike_rate, self.reply_loss = float(loss), float(spike_rate), reply_loss
-        self.burst_rate_hz, self.burst_ms = float(burst_rate_hz), float(burst_ms)
+        self.spike_rate = float(spike_rate)
         self.noise_raw = float(noise_raw)
         self.battery_raw = int(battery_raw) & 0xFF
         self.battery_low = False
         self.read_latency_s, self.read_chunk_s = float(read_latency_s), float(read_chunk_s)
         self.status_stops_reporting = status_stops_reporting
-        self._rng = (
-            random_state if isinstance(random_state, random.Random) else random.Random(random_state)
-        )
+        self.ext_nack_rate, self.ext_settle_s = float(ext_nack_rate), float(ext_settle_s)
+        self.pad_reports_to = pad_reports_to
 
         # "physical" inputs the tests may change at any time
         self.buttons = 0  # core buttons, (B0 << 8) | B1 bit layout of PROTOCOL §1.4
@@ -289,7 +308,34 @@ class SimulatedWiimote:
         self._period_s = 1.0 / self.rate_hz
         self._connected = True
         self._closed = False
+        self.kernel_written: list[bytes] = []  # output reports the kernel driver sent
         self._power_up(self.clock.now())
+
+    @staticmethod
+    def _kernel_driver(kernel: str | HidWiimoteDriver | None, plus: bool,
+                       random_state: int | random.Random | None) -> HidWiimoteDriver | None:
+        if kernel is None or kernel == "none":
+            return None
+        if isinstance(kernel, HidWiimoteDriver):
+            return kernel
+        if kernel != "hid-wiimote":
+            raise ValueError(f"kernel must be one of {', '.join(KERNEL_DRIVERS)}, got {kernel!r}")
+        # its own generator, so binding it leaves the remote's draws (and recordings) alone
+        seed = (random_state.getrandbits(64) if isinstance(random_state, random.Random)
+                else f"hid-wiimote:{random_state}")
+        return HidWiimoteDriver(random.Random(seed), builtin_mp=plus)
+
+    # link parameters, kept as attributes of the remote for callers that set or read them
+    latency_s = property(lambda self: self.link.latency_s,
+                         lambda self, v: setattr(self.link, "latency_s", float(v)))
+    jitter_s = property(lambda self: self.link.jitter_s,
+                        lambda self, v: setattr(self.link, "jitter_s", float(v)))
+    loss = property(lambda self: self.link.loss,
+                    lambda self, v: setattr(self.link, "loss", float(v)))
+    reply_loss = property(lambda self: self.link.reply_loss,
+                          lambda self, v: setattr(self.link, "reply_loss", float(v)))
+    burst_rate_hz = property(lambda self: self.link.burst_rate_hz)
+    burst_ms = property(lambda self: self.link.burst_ms)
 
     # --- state --------------------------------------------------------------------------------
 
@@ -312,17 +358,18 @@ class SimulatedWiimote:
         self._tasks: list[tuple[float, int, bytes]] = []  # (device time, seq, report) heap
         self._seq = 0
         self._out: deque[TimedReport] = deque()  # in arrival order
-        self._last_arrival = now
+        # the kernel driver's side: (time, seq, "in" report reaches it | "out" its report
+        # reaches the remote, bytes)
+        self._host: list[tuple[float, int, str, bytes]] = []
+        self._settled_at = now + self.ext_settle_s if self.extension_plugged else now
         # non-continuous 0x30 at power-up: nothing is sent until a button changes
         self._last_payload: bytes | None = bytes((0x30, *self._buttons_bytes()))
         # free-running sample grid with a random phase; reports are taken at grid points
         self._grid_t0 = now + self._rng.random() * self._period_s
         self._next_sample_t = self._grid_t0
-        self._stall_start = self._stall_end = math.inf
-        if self.burst_rate_hz > 0:
-            self._stall_end = now
-            self._stall_start = now  # replaced by the first draw in _arrival
-            self._draw_stall()
+        self.link.reset(now)
+        if self.kernel is not None:
+            self.kernel.probe(now)
 
     def _fresh_ext_regs(self) -> bytearray:
         """Nunchuk registers: data 0x00..0x05 (live), calibration 0x20 (+ copy 0x30), ID 0xFA."""
@@ -337,6 +384,10 @@ class SimulatedWiimote:
         """True once the host ran the unencrypted init (0x55 → F0, 0x00 → FB; PROTOCOL §1.7)."""
         return self.extension_plugged and self._ext_stage == 2
 
+    def _ext_answers(self, t: float) -> bool:
+        """False while a freshly plugged extension is still half inserted (``ext_settle_s``)."""
+        return t >= self._settled_at
+
     @property
     def connected(self) -> bool:
         """False between ``disconnect()`` and ``reconnect()``."""
@@ -344,8 +395,9 @@ class SimulatedWiimote:
 
     # --- fault injection and hot-plug ----------------------------------------------------------
 
-    def plug_extension(self) -> None:
-        """Plug a Nunchuk in: unsolicited 0x20 (ext flag set), data reporting stops (§0.4, §1.9)."""
+    def plug_extension(self, settle_s: float | None = None) -> None:
+        """Plug a Nunchuk in: unsolicited 0x20 (ext flag set), data reporting stops (§0.4, §1.9).
+        For ``settle_s`` (default ``ext_settle_s``) it is half inserted (see the class doc)."""
         with self._lock:
             self._check_usable()
             now = self.clock.now()
@@ -353,6 +405,7 @@ class SimulatedWiimote:
             if self.extension_plugged:
                 return
             self.extension_plugged = True
+            self._settled_at = now + (self.ext_settle_s if settle_s is None else settle_s)
             self._hotplug(now)
 
     def unplug_extension(self) -> None:
@@ -379,7 +432,10 @@ class SimulatedWiimote:
             self._connected = False
             self._out.clear()
             self._tasks.clear()
+            self._host.clear()
             self._read = None
+            if self.kernel is not None:
+                self.kernel.stop()
 
     def reconnect(self) -> None:
         """The remote comes back in its power-up state, same serial/address (PROTOCOL §2.5).
@@ -458,7 +514,13 @@ class SimulatedWiimote:
             t = self._read.next_t
         if self.reporting and self._next_sample_t < t:
             t = self._next_sample_t
-        return t
+        return min(t, self._next_host_time())
+
+    def _next_host_time(self) -> float:
+        if self.kernel is None:
+            return math.inf
+        t = self._host[0][0] if self._host else math.inf
+        return min(t, self.kernel.next_time())
 
     def _schedule(self, t_dev: float, report: bytes) -> None:
         """Send ``report`` at device time ``t_dev`` (replies, status)."""
@@ -466,7 +528,8 @@ class SimulatedWiimote:
         heapq.heappush(self._tasks, (t_dev, self._seq, report))
 
     def _advance(self, t: float) -> None:
-        """Run the device up to time ``t``: replies, read chunks and data samples, in time order."""
+        """Run the device up to time ``t``: replies, read chunks, data samples and the kernel
+        driver's traffic, in time order."""
         while True:
             t_task = self._tasks[0][0] if self._tasks else math.inf
             t_read = self._read.next_t if self._read is not None else math.inf
@@ -475,7 +538,8 @@ class SimulatedWiimote:
             else:
                 t_sample = math.inf
                 self._next_sample_t = self._grid_after(t)  # grid keeps running while idle
-            t_next = min(t_task, t_read, t_sample)
+            t_host = self._next_host_time()
+            t_next = min(t_task, t_read, t_sample, t_host)
             if t_next > t:
                 return
             if t_task == t_next:
@@ -483,33 +547,44 @@ class SimulatedWiimote:
                 self._send(t_dev, report)
             elif t_read == t_next:
                 self._read_chunk(t_read)
+            elif t_host == t_next:
+                self._run_kernel(t_host)
             else:
                 self._next_sample_t = t_sample + self._period_s
                 self._sample(t_sample)
+
+    def _run_kernel(self, t: float) -> None:
+        """One step of the kernel driver at ``t``: a report reaching it, its output reaching the
+        remote, or one of its timers."""
+        kernel = self.kernel
+        assert kernel is not None
+        if self._host and self._host[0][0] <= t:
+            _t, _seq, kind, data = heapq.heappop(self._host)
+            if kind == "in":
+                kernel.receive(data, t)
+            else:
+                self.kernel_written.append(data)
+                self._handle_output(data, t)
+        else:
+            kernel.advance(t)
+        for t_out, data in kernel.outgoing():
+            self._seq += 1
+            heapq.heappush(self._host, (max(t_out, t), self._seq, "out", data))
 
     def _grid_after(self, t: float) -> float:
         """First sample-grid time strictly after ``t``."""
         k = math.floor((t - self._grid_t0) / self._period_s) + 1
         return self._grid_t0 + max(k, 0) * self._period_s
 
-    def _draw_stall(self) -> None:
-        """Next link stall after the current one (Poisson arrivals, fixed length)."""
-        self._stall_start = self._stall_end + self._rng.expovariate(self.burst_rate_hz)
-        self._stall_end = self._stall_start + self.burst_ms / 1000.0
-
     def _send(self, t_dev: float, report: bytes) -> None:
-        """Put a report on the link: latency, jitter, stalls; arrivals stay in order."""
-        arrival = t_dev + self.latency_s
-        if self.jitter_s > 0:
-            arrival = max(t_dev, arrival + self._rng.gauss(0.0, self.jitter_s))
-        if self.burst_rate_hz > 0:
-            while arrival >= self._stall_end:
-                self._draw_stall()
-            if arrival >= self._stall_start:
-                arrival = self._stall_end  # held back, then delivered in a burst
-        arrival = max(arrival, self._last_arrival + _MIN_GAP_S)
-        self._last_arrival = arrival
+        """Put a report on the link; the host's hidraw node and the kernel driver both get it."""
+        if self.pad_reports_to is not None:
+            report = report.ljust(self.pad_reports_to, b"\x00")
+        arrival = self.link.arrival(t_dev)
         self._out.append(TimedReport(arrival, report))
+        if self.kernel is not None:
+            self._seq += 1
+            heapq.heappush(self._host, (arrival, self._seq, "in", report))
 
     # --- output reports (PROTOCOL §1.2, §1.3) --------------------------------------------------
 
@@ -601,14 +676,18 @@ class SimulatedWiimote:
             if err == ERR_OK:
                 self.eeprom[addr16 : addr16 + size] = payload
         elif space in (0x04, 0x08):
-            err = self._i2c_write(a2 >> 1, p[3], payload)
+            err = self._i2c_write(a2 >> 1, p[3], payload, now)
         else:
             err = ERR_INVALID_SPACE
         self._schedule(now + _WRITE_DELAY_S, self._ack(0x16, err))
 
-    def _i2c_write(self, slave: int, reg: int, payload: bytes) -> int:
+    def _i2c_write(self, slave: int, reg: int, payload: bytes, now: float) -> int:
         """Write registers of one I²C slave (8-bit register, A1 ignored on the bus [Dolphin])."""
         if slave == SLAVE_EXTENSION and self.extension_plugged:
+            if self.ext_nack_rate > 0 and self._rng.random() < self.ext_nack_rate:
+                return ERR_NACK  # the plug's contact failed this time
+            if not self._ext_answers(now):
+                return ERR_OK  # half inserted: acknowledged by the remote, lost on the way
             for i, value in enumerate(payload):
                 self._ext_write((reg + i) & 0xFF, value)
             return ERR_OK
@@ -643,9 +722,9 @@ class SimulatedWiimote:
         addr = (p[1] << 16) | (p[2] << 8) | p[3]
         size = (p[4] << 8) | p[5]
         if self._read is not None:
-            # [DK] busy = error 4. **[model]** sent as one 0x21 with SE = 0xF4 for the new address
-            # (Dolphin's emulator ignores the second read instead).
-            self._schedule(now + _REPLY_DELAY_S, self._read_reply(addr & 0xFFFF, 0xF0 | ERR_BUSY))
+            # busy = error 4 [DK], refused the way real remotes refuse it: 0x22 for report 0x17
+            # (Dolphin's emulator ignores the second read instead)
+            self._schedule(now + _REPLY_DELAY_S, self._ack(0x17, ERR_BUSY))
             return
         if size == 0:
             return  # "A zero size request is just ignored, like on the real wiimote" [Dolphin]
@@ -674,7 +753,7 @@ class SimulatedWiimote:
             job.next_t = t_dev + self.read_chunk_s
             if job.remaining == 0:
                 self._read = None
-        if self.reply_loss > 0 and self._rng.random() < self.reply_loss:
+        if self.link.drops_reply():
             return  # lost on the link: the host must time out and retry
         self._send(t_dev, report)
 
@@ -690,7 +769,7 @@ class SimulatedWiimote:
             return ERR_INVALID_SPACE, b""
         slave, reg = (job.addr >> 16) >> 1, job.addr & 0xFF
         if slave == SLAVE_EXTENSION and self.extension_plugged:
-            if self._ext_stage < 2:
+            if self._ext_stage < 2 or not self._ext_answers(t_dev):
                 return ERR_OK, b"\xff" * n  # not initialised: reads as 0xFF **[model]**
             regs = self._ext_regs
             regs[0:6] = self._nunchuk_bytes(t_dev)
@@ -752,7 +831,7 @@ class SimulatedWiimote:
             if reports[0] == self._last_payload:
                 return
             self._last_payload = reports[0]
-        if self.loss > 0 and self._rng.random() < self.loss:
+        if self.link.drops_data():
             return
         for report in reports:
             self._send(t_dev, report)

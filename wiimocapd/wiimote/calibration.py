@@ -47,8 +47,12 @@ ZERO_G_NOMINAL = 512  # 0x200 "is returned on no movement" [K wiimod_accel_in_ac
 # (0x9a<<2 - 0x80<<2 = 616 - 512); genuine blocks there span 102..111 (xwiimote 105/108/102,
 # WiiBrew 106/105/111), so 104 is within a few percent of each axis.
 WIIMOTE_ONE_G_SPAN = 104
-# Nunchuk fallback: zero 512, 1 g ~ 740 in 10-bit counts, Dolphin's default [DC].
-NUNCHUK_ONE_G = 740
+# Nunchuk fallback: "typical values pulled from physical Nunchuk", zero 0x80 and 1 g 0xB3 in the
+# 8-bit (upper) units of the calibration block, i.e. 512 and 716 in 10-bit counts [Dolphin
+# WiimoteEmu/Extension/Nunchuk.h ACCEL_ZERO_G / ACCEL_ONE_G, used as value << 2].
+NUNCHUK_ZERO_G_8BIT, NUNCHUK_ONE_G_8BIT = 0x80, 0xB3
+NUNCHUK_ZERO_G = NUNCHUK_ZERO_G_8BIT << LSB_BITS
+NUNCHUK_ONE_G = NUNCHUK_ONE_G_8BIT << LSB_BITS
 
 # Sanity limits for a parsed block (checksums pass on garbage such as all-equal bytes too).
 # Zero must be near mid-scale; the 1 g span must be positive and plausible. The lower bound of
@@ -105,7 +109,7 @@ DEFAULT_WIIMOTE = AccelCalibration(
     checksum_ok=False,
 )
 DEFAULT_NUNCHUK = AccelCalibration(
-    zero=(ZERO_G_NOMINAL,) * 3, one_g=(NUNCHUK_ONE_G,) * 3, source="default", checksum_ok=False
+    zero=(NUNCHUK_ZERO_G,) * 3, one_g=(NUNCHUK_ONE_G,) * 3, source="default", checksum_ok=False
 )
 
 

@@ -11,7 +11,6 @@ from enum import IntEnum, IntFlag
 from typing import TypeAlias
 
 from wiimocapd.errors import (
-    OversizedReportError,
     ReportError,
     ShortReportError,
     UnknownReportError,
@@ -122,7 +121,10 @@ STATUS_EXTENSION = 0x02
 STATUS_SPEAKER = 0x04
 STATUS_IR = 0x08
 STATUS_LED_SHIFT = 4
-BATTERY_FULL_RAW = 255  # kernel reports raw * 100 / 255 [K]; the scale is coarse (PROTOCOL §7)
+# Full battery: raw 0xC8, as Dolphin (MAX_BATTERY_LEVEL "based on testing, old WiiLi.org docs,
+# and WiiUse") and wiiuse (raw / 0xC8) scale it; fresh cells read about 0xC0-0xD0, so the
+# kernel's raw * 100 / 255 never shows a full remote. Higher readings are clamped to full.
+BATTERY_FULL_RAW = 0xC8
 
 
 class Buttons(IntFlag):
@@ -156,8 +158,8 @@ class StatusReport:
 
     @property
     def battery_fraction(self) -> float:
-        """Battery level 0..1 on the kernel's raw/255 scale (coarse, see PROTOCOL §7)."""
-        return self.battery / BATTERY_FULL_RAW
+        """Battery level 0..1: raw / 0xC8, clamped (Dolphin's and wiiuse's scale)."""
+        return min(1.0, self.battery / BATTERY_FULL_RAW)
 
 
 @dataclass(frozen=True)
@@ -299,24 +301,21 @@ def decode_accel(p: bytes) -> Vec3i:
     return (x, y, z)
 
 
-def _check_length(rid: int, p: bytes) -> None:
+def _check_length(rid: int, p: bytes) -> bytes:
+    """The payload cut to its layout's length. Extra bytes are padding and are ignored, as the
+    kernel (a handler takes any report longer than its size) and Dolphin do: clones pad their
+    reports, and some stacks hand out 22-byte buffers for every report [K wiimote_hid_event]."""
     expected = INPUT_PAYLOAD_LEN[rid]
     if len(p) < expected:
         raise ShortReportError(
             f"report 0x{rid:02x}: expected {expected} payload bytes, got {len(p)}", rid
         )
-    if len(p) > expected:
-        raise OversizedReportError(
-            f"report 0x{rid:02x}: expected {expected} payload bytes, got {len(p)}", rid
-        )
+    return p[:expected]
 
 
 def _parse_read_data(p: bytes) -> ReadDataReport:
     rid = ReportId.READ_DATA
-    if len(p) > INPUT_PAYLOAD_LEN[rid]:
-        raise OversizedReportError(
-            f"report 0x21: at most {INPUT_PAYLOAD_LEN[rid]} payload bytes, got {len(p)}", rid
-        )
+    p = p[: INPUT_PAYLOAD_LEN[rid]]  # padding beyond the 21 payload bytes is ignored
     if len(p) < READ_DATA_HEADER:
         raise ShortReportError(
             f"report 0x21: need {READ_DATA_HEADER} header bytes, got {len(p)}", rid
@@ -349,7 +348,7 @@ def parse_input(data: bytes) -> InputReport:
         raise UnknownReportError(f"report 0x{rid:02x}: not an input report id", rid)
     if rid == ReportId.READ_DATA:
         return _parse_read_data(p)
-    _check_length(rid, p)
+    p = _check_length(rid, p)
     report_id = ReportId(rid)
     if rid == ReportId.STATUS:
         flags = p[2]
