@@ -234,3 +234,20 @@ def test_a_link_drives_any_controller_through_its_session_factory() -> None:
     assert link.stats.state == "streaming" and link.stats.extension == "unplugged"
     assert not frames[-1].connected[2] and frames[-1].connected[0]  # the ankle came off
     assert {"event": "hello", "n": 1, "slot": 5, "log_level": "info"} in logs
+
+
+def test_kernel_option_of_the_simulating_commands(capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    original = wiimocapd.logs.configure_logging
+    monkeypatch.setattr(wiimocapd.logs, "configure_logging",
+                        lambda *a, **k: original(*a, **{**k, "cache": False}))
+    assert main(["capture", "--simulate", "--kernel", "hid-wiimote", "--fast", "--seconds", "2",
+                 "--jsonl"]) == 0
+    frames = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(frames) == 120 and all(frames[-1]["fresh"]) and all(frames[-1]["connected"])
+    for argv in (["capture", "--kernel", "hid-wiimote", "--seconds", "1"],
+                 ["record", "--kernel", "hid-wiimote", "--out", "/dev/null", "--seconds", "1"],
+                 ["run", "--kernel", "hid-wiimote", "--seconds", "1"]):
+        assert main(argv) == 1, argv
+        assert "--kernel needs --simulate" in capsys.readouterr().err
+    structlog.reset_defaults()
