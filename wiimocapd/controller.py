@@ -11,9 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
-
-from .transports.base import DeviceInfo
+from typing import Any, ClassVar, Protocol
 
 __all__ = [
     "AccelSample",
@@ -88,22 +86,33 @@ class ReconnectNeeded(SessionEvent):
 
 
 class SensorPresence(SessionEvent):
-    """A detachable sensor came or went. Subclasses provide ``sensor`` (str), ``present``
-    (bool: its samples can follow) and ``detail`` (str: what is attached, for logs/status)."""
+    """A detachable sensor came or went: subclasses say which and what is attached."""
 
     __slots__ = ()
-    sensor: str
-    present: bool
-    detail: str
+
+    @property
+    def sensor(self) -> str:
+        """The session's name for the sensor (as in :class:`AccelSample`)."""
+        raise NotImplementedError
+
+    @property
+    def present(self) -> bool:
+        """Whether its samples can follow."""
+        raise NotImplementedError
+
+    @property
+    def detail(self) -> str:
+        """What is attached, for logs and status (e.g. ``"nunchuk"``, ``"none"``)."""
+        raise NotImplementedError
 
 
 class Notice(SessionEvent):
-    """Worth a log line, changes no data. Subclasses provide ``event`` (the log event name),
-    ``level`` ("debug", "info" or "warning") and :meth:`fields`."""
+    """Worth a log line, changes no data. Subclasses set ``event`` (the log event name) and
+    ``level`` ("debug", "info" or "warning") and may add :meth:`fields`."""
 
     __slots__ = ()
-    event: str
-    level: str
+    event: ClassVar[str]
+    level: ClassVar[str]
 
     def fields(self) -> dict[str, Any]:
         """Key-value pairs of the log line."""
@@ -119,7 +128,8 @@ class SessionStatsLike(Protocol):
 class ControllerSession(Protocol):
     """A controller driver as :class:`~wiimocapd.capture.link.ControllerLink` drives it."""
 
-    stats: SessionStatsLike
+    @property
+    def stats(self) -> SessionStatsLike: ...
 
     def start(self, t: float) -> None: ...
 

@@ -26,7 +26,7 @@ from wiimocapd.cli import main
 from wiimocapd.commands.inspect import inspect_recording
 from wiimocapd.controller import AccelSample, Notice, SensorPresence, SessionEvent, Streaming
 from wiimocapd.transports.base import DeviceInfo, TimedReport
-from wiimocapd.transports.recording import Recording, RecordedEvent, parse_recording, read_recording
+from wiimocapd.transports.recording import RecordedEvent, Recording, parse_recording, read_recording
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURE = ROOT / "fixtures" / "sim-4x-swing.hid"
@@ -161,9 +161,9 @@ def test_default_simulator_output_is_still_the_committed_fixture() -> None:
 
 
 class _Attached(SensorPresence):
-    sensor = "ankle"
-    present = False
-    detail = "unplugged"
+    sensor = "ankle"  # type: ignore[assignment]
+    present = False  # type: ignore[assignment]
+    detail = "unplugged"  # type: ignore[assignment]
 
 
 class _Said(Notice):

@@ -15,7 +15,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wiimocapd.errors import RecordingError
-from wiimocapd.wiimote.identity import wiimote_info
 from wiimocapd.transports.recording import (
     WIIMOTE_RDESC,
     WIIMOTE_RDESC_RAW,
@@ -23,6 +22,7 @@ from wiimocapd.transports.recording import (
     parse_recording,
     read_recording,
 )
+from wiimocapd.wiimote.identity import wiimote_info
 
 WIIMOTE = wiimote_info(serial="00:1F:32:AA:BB:01", path="/dev/hidraw3")
 WIIMOTE_TR = wiimote_info(plus=True, serial="00:1F:32:AA:BB:02")

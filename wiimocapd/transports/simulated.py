@@ -272,8 +272,8 @@ class SimulatedWiimote:
                                     burst_ms=burst_ms)
         self.kernel = self._kernel_driver(kernel, plus, random_state)
         self.info = wiimote_info(
-            plus=plus, serial=serial if serial is not None else f"00:1F:32:00:00:{index & 0xFF:02X}",
-            path=f"sim://{index}", driver=DRIVER_NAME if self.kernel is not None else "")
+            plus=plus, path=f"sim://{index}", driver=DRIVER_NAME if self.kernel is not None else "",
+            serial=serial if serial is not None else f"00:1F:32:00:00:{index & 0xFF:02X}")
         self.motionplus = plus if motionplus is None else motionplus
         self.rate_hz = float(rate_hz)
         self.spike_rate = float(spike_rate)

@@ -155,14 +155,17 @@ class ExtensionChanged(SensorPresence):
     the Nunchuk sensor is present only while the kind is NUNCHUK."""
 
     kind: ExtensionKind
-    sensor: ClassVar[str] = "nunchuk"
 
     @property
-    def present(self) -> bool:  # type: ignore[override]
+    def sensor(self) -> str:
+        return "nunchuk"
+
+    @property
+    def present(self) -> bool:
         return self.kind is ExtensionKind.NUNCHUK
 
     @property
-    def detail(self) -> str:  # type: ignore[override]
+    def detail(self) -> str:
         return self.kind.value
 
 
