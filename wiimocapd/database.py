@@ -304,7 +304,7 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
                 i = futures[fut]
                 items[i] = fut.result()
                 if progress:
-                    progress(done + 1, len(work), work[i][0])
+                    progress(done, len(work), work[i][0])
     else:
         for i, w in enumerate(work):
             if progress:

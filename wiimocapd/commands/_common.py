@@ -9,16 +9,37 @@ from collections.abc import Callable
 from typing import TextIO
 
 
-def progress_printer(what: str) -> Callable[[int, int, str], None]:
-    """A progress callback printing ``what i/n item`` lines to stderr (not on stdout: data)."""
-    t0 = time.monotonic()
+def progress_printer(what: str, stream: TextIO | None = None, *,
+                     interval_s: float | None = None,
+                     clock: Callable[[], float] = time.monotonic
+                     ) -> Callable[[int, int, str], None]:
+    """A progress callback ``report(i, n, item)`` for counted work (clips, networks), on stderr
+    (stdout is for data). On a terminal one bar redrawn in place (at most every 0.1 s);
+    elsewhere (journald, CI, a pipe) the first item, a line every ``interval_s`` (10 s) and the
+    closing ``done`` line, so a 10,000-clip build logs a few dozen lines, not 10,000."""
+    out = sys.stderr if stream is None else stream
+    tty = bool(getattr(out, "isatty", lambda: False)())
+    every = interval_s if interval_s is not None else (0.1 if tty else 10.0)
+    t0 = clock()
+    last = [-math.inf]
 
     def report(i: int, n: int, item: str) -> None:
-        elapsed = time.monotonic() - t0
+        now = clock()
+        elapsed = now - t0
         if i >= n:
-            print(f"{what}: {n}/{n} done in {elapsed:.1f} s", file=sys.stderr, flush=True)
+            line, final = f"{what}: {n}/{n} done in {elapsed:.1f} s", True
+        elif i == 0 or now - last[0] >= every:
+            frac = (i + 1) / max(n, 1)
+            bar = "#" * int(frac * 20) + "." * (20 - int(frac * 20))
+            line, final = f"{what} [{bar}] {i + 1}/{n} {item} ({elapsed:.1f} s)", False
         else:
-            print(f"{what}: {i + 1}/{n} {item} ({elapsed:.1f} s)", file=sys.stderr, flush=True)
+            return
+        last[0] = now
+        if tty:
+            out.write("\r\x1b[K" + line + ("\n" if final else ""))
+        else:
+            out.write(line + "\n")
+        out.flush()
 
     return report
 
