@@ -197,17 +197,26 @@ def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[floa
         return [("motion-to-pose lag", "no complete pass of the recording received")]
     la = np.array(lags)
     return [
-        ("motion-to-pose lag", f"{np.median(la):.1f} ms (lag_ms of the received poses vs the "
-                               f"mocap; {len(la)} complete passes of {n_pass} frames: "
-                               f"{la.min():.1f}..{la.max():.1f} ms); angle error "
-                               f"{np.median(errs):.2f} deg"),
-        ("  eval, same recording", f"lag {row['lag_ms']:.1f} ms, angle error "
-                                   f"{row['angle_err_deg']:.2f} deg (wiimocapd eval --smooth "
-                                   f"causal; the daemon's passes after the first start from "
-                                   f"the previous pass's state)"),
-        ("  tick -> subscriber", f"p50 {pct(delay_ms, 50):.2f} ms, p99 {pct(delay_ms, 99):.2f} "
-                                 f"ms: a client sees the motion ~{np.median(la) + pct(delay_ms, 50):.0f} "
-                                 f"ms late (lag + this)"),
+        (
+            "motion-to-pose lag",
+            f"{np.median(la):.1f} ms (lag_ms of the received poses vs the "
+            f"mocap; {len(la)} complete passes of {n_pass} frames: "
+            f"{la.min():.1f}..{la.max():.1f} ms); angle error "
+            f"{np.median(errs):.2f} deg",
+        ),
+        (
+            "  eval, same recording",
+            f"lag {row['lag_ms']:.1f} ms, angle error "
+            f"{row['angle_err_deg']:.2f} deg (wiimocapd eval --smooth "
+            f"causal; the daemon's passes after the first start from "
+            f"the previous pass's state)",
+        ),
+        (
+            "  tick -> subscriber",
+            f"p50 {pct(delay_ms, 50):.2f} ms, p99 {pct(delay_ms, 99):.2f} "
+            f"ms: a client sees the motion ~{np.median(la) + pct(delay_ms, 50):.0f} "
+            f"ms late (lag + this)",
+        ),
     ]
 
 

@@ -186,8 +186,11 @@ def fit_model(model: Any, path: Path, sensor_names: Sequence[str]) -> FittedMode
                          f"{', '.join(names)})")
     perm = np.array([names.index(n) for n in wanted], dtype=np.int64)
     try:
-        skeleton = wire.skeleton_message(joints=list(model.joint_names), parents=list(model.parents),
-                                         offsets=np.asarray(model.offsets_m))
+        skeleton = wire.skeleton_message(
+            joints=list(model.joint_names),
+            parents=list(model.parents),
+            offsets=np.asarray(model.offsets_m),
+        )
     except WiimocapError as err:
         raise ModelError(f"{path}: skeleton unusable on the wire: {err}") from err
     return FittedModel(model, path, perm, skeleton, int(skeleton["joints_version"]))

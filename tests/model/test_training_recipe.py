@@ -108,7 +108,9 @@ def test_the_clip_cache_is_read_back_and_matches_a_fresh_build(tmp_path, monkeyp
 
     monkeypatch.setattr(database, "_clip_pairs", no_synthesis)
     again = build_from_bvh([B, A], profile="realistic", seed=0, mirror=True, cache=tmp_path)
-    np.testing.assert_array_equal(again.sensors_g[again.clip == 1], fresh.sensors_g[fresh.clip == 0])
+    np.testing.assert_array_equal(
+        again.sensors_g[again.clip == 1], fresh.sensors_g[fresh.clip == 0]
+    )
     assert len(again.skeleton.end_sites) == len(fresh.skeleton.end_sites)
     # another seed or variant is another entry; a damaged entry is synthesised again
     keys = {ClipCache(tmp_path).key("ab" * 32, "realistic", s, fresh.layout, m, 1.0)

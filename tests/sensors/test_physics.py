@@ -1,4 +1,4 @@
-"""Accelerometer physics: rest reads +1 g up, free fall reads 0, swings feel the centripetal term."""
+"""Accelerometer physics: rest reads +1 g up, free fall 0, swings feel the centripetal term."""
 
 import numpy as np
 import pytest

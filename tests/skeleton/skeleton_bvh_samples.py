@@ -1,4 +1,4 @@
-"""Synthetic BVH texts in the common conventions (we ship no CMU files), shared by the skeleton tests."""
+"""Synthetic BVH texts in the common conventions (we ship no CMU files) for the skeleton tests."""
 
 from __future__ import annotations
 
@@ -8,7 +8,9 @@ import numpy as np
 
 MOCAP_DIR = Path(__file__).resolve().parents[2] / "fixtures" / "mocap"  # 11 real clips (CC BY-NC)
 
-JointSpec = tuple[str, "str | None", tuple[float, float, float], list[str], "tuple[float, float, float] | None"]
+JointSpec = tuple[
+    str, "str | None", tuple[float, float, float], list[str], "tuple[float, float, float] | None"
+]
 
 ROOT6_ZYX = ["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]
 ROT_ZYX = ["Zrotation", "Yrotation", "Xrotation"]
@@ -34,7 +36,14 @@ def build_bvh(joints: list[JointSpec], motion: np.ndarray, frame_time: str = "0.
         for c in children.get(name, []):
             emit(c, depth + 1)
         if end is not None:
-            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {end[0]} {end[1]} {end[2]}", f"{pad}\t}}"])
+            lines.extend(
+                [
+                    f"{pad}\tEnd Site",
+                    f"{pad}\t{{",
+                    f"{pad}\t\tOFFSET {end[0]} {end[1]} {end[2]}",
+                    f"{pad}\t}}",
+                ]
+            )
         lines.append(f"{pad}}}")
 
     emit(children[None][0], 0)
@@ -53,7 +62,7 @@ def build_bvh(joints: list[JointSpec], motion: np.ndarray, frame_time: str = "0.
 
 
 def cmu_motionbuilder_joints() -> list[JointSpec]:
-    """The CMU conversions' MotionBuilder-style skeleton (cgspeed layout, 31 joints, inches-ish units)."""
+    """The CMU conversions' MotionBuilder-style skeleton (cgspeed layout, 31 joints, ~inches)."""
     j: list[JointSpec] = [("Hips", None, (0, 0, 0), ROOT6_ZYX, None)]
     for side, s in (("Left", 1.0), ("Right", -1.0)):
         hip = f"{side[0]}HipJoint"
@@ -86,7 +95,7 @@ def cmu_motionbuilder_joints() -> list[JointSpec]:
 
 
 def cmu_daz_joints() -> list[JointSpec]:
-    """The Daz-friendly CMU conversions' skeleton (hip, abdomen, chest, lCollar, lShldr, lThigh, ...)."""
+    """The Daz-friendly CMU conversions' skeleton (hip, abdomen, chest, lCollar, lShldr, ...)."""
     j: list[JointSpec] = [
         ("hip", None, (0, 0, 0), ROOT6_ZYX, None),
         ("abdomen", "hip", (0, 2.0, 0), ROT_ZXY, None),
@@ -99,16 +108,34 @@ def cmu_daz_joints() -> list[JointSpec]:
     for s, k in (("l", 1.0), ("r", -1.0)):
         j += [
             (f"{s}Collar", "chest", (k * 1.0, 3.5, 0), ROT_YZX, None),
-            (f"{s}Shldr", f"{s}Collar", (k * 2.5, 0, 0), ["Zrotation", "Yrotation", "Xrotation"], None),
+            (
+                f"{s}Shldr",
+                f"{s}Collar",
+                (k * 2.5, 0, 0),
+                ["Zrotation", "Yrotation", "Xrotation"],
+                None,
+            ),
             (f"{s}ForeArm", f"{s}Shldr", (k * 5.0, 0, 0), ROT_YZX, None),
-            (f"{s}Hand", f"{s}ForeArm", (k * 4.0, 0, 0), ["Zrotation", "Yrotation", "Xrotation"], (k * 1.5, 0, 0)),
+            (
+                f"{s}Hand",
+                f"{s}ForeArm",
+                (k * 4.0, 0, 0),
+                ["Zrotation", "Yrotation", "Xrotation"],
+                (k * 1.5, 0, 0),
+            ),
         ]
     for s, k in (("l", 1.0), ("r", -1.0)):
         j += [
             (f"{s}Buttock", "hip", (k * 1.5, -0.5, 0), ROT_ZXY, None),
             (f"{s}Thigh", f"{s}Buttock", (0, -1.0, 0), ROT_ZXY, None),
             (f"{s}Shin", f"{s}Thigh", (0, -7.5, 0), ROT_ZXY, None),
-            (f"{s}Foot", f"{s}Shin", (0, -7.0, 0), ["Yrotation", "Xrotation", "Zrotation"], (0, -1, 2)),
+            (
+                f"{s}Foot",
+                f"{s}Shin",
+                (0, -7.0, 0),
+                ["Yrotation", "Xrotation", "Zrotation"],
+                (0, -1, 2),
+            ),
         ]
     return _depth_first(j)
 
@@ -136,7 +163,7 @@ def random_motion(
     still: tuple[str, ...] = (),
     amplitude_deg: float = 40.0,
 ) -> np.ndarray:
-    """Smooth random channel values; frame 0 all zero (a CMU T-pose) if asked; ``still`` joints stay 0."""
+    """Smooth random channel values; frame 0 all zero (a CMU T-pose) if asked; ``still`` stay 0."""
     rng = np.random.default_rng(seed)
     n_ch = sum(len(j[3]) for j in joints)
     t = np.arange(n_frames)[:, None] / 30.0

@@ -9,7 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from skeleton_bvh_samples import MOCAP_DIR, build_bvh, cmu_daz_joints, cmu_motionbuilder_joints, random_motion
+from skeleton_bvh_samples import (
+    MOCAP_DIR,
+    build_bvh,
+    cmu_daz_joints,
+    cmu_motionbuilder_joints,
+    random_motion,
+)
 from wiimocapd.errors import BVHError
 from wiimocapd.skeleton.bvh import BVHClip, format_bvh, parse_bvh, read_bvh, write_bvh
 
@@ -116,7 +122,9 @@ def test_tolerates_crlf_tabs_whitespace_and_trailing_blank_lines() -> None:
 
 
 def test_names_with_spaces_lower_case_channels_and_zero_frames() -> None:
-    text = SMALL.replace("JOINT Spine", "JOINT Left Arm").replace("Zrotation Xrotation Yrotation\n", "zROTATION xrotation Yrotation\n", 1)
+    text = SMALL.replace("JOINT Spine", "JOINT Left Arm").replace(
+        "Zrotation Xrotation Yrotation\n", "zROTATION xrotation Yrotation\n", 1
+    )
     clip = parse_bvh(text)
     assert clip.joint_names == ["Hips", "Left Arm"]
     assert clip.joints[0].channels[3] == "Zrotation"
@@ -127,10 +135,15 @@ def test_names_with_spaces_lower_case_channels_and_zero_frames() -> None:
 
 
 def test_repeated_axis_and_partial_channel_lists() -> None:
-    text = SMALL.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Xrotation Zrotation")
+    text = SMALL.replace(
+        "CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Xrotation Zrotation"
+    )
     assert parse_bvh(text).joints[1].channels == ["Zrotation", "Xrotation", "Zrotation"]
-    text2 = SMALL.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 1 Yposition").replace(
-        " 40 50 60", " 40").replace(" 41 51 61", " 41")
+    text2 = (
+        SMALL.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 1 Yposition")
+        .replace(" 40 50 60", " 40")
+        .replace(" 41 51 61", " 41")
+    )
     assert parse_bvh(text2).motion.shape == (2, 7)
 
 
@@ -153,16 +166,33 @@ ERRORS = [
     (lambda s: s.replace("OFFSET 0 10 0", "OFFSET 0 1O 0"), "bad number '1O'", 8),
     (lambda s: s.replace("OFFSET 0 10 0", "OFFSET 0 nan 0"), "non-finite", 8),
     (lambda s: s.replace("OFFSET 0 10 0", "OFFSET 0 10"), "bad number 'CHANNELS'", 9),
-    (lambda s: s.replace("Zrotation Xrotation Yrotation\n    End", "Zrotation Xrotatoin Yrotation\n    End"),
-     "unknown channel name 'Xrotatoin'", 9),
+    (
+        lambda s: s.replace(
+            "Zrotation Xrotation Yrotation\n    End", "Zrotation Xrotatoin Yrotation\n    End"
+        ),
+        "unknown channel name 'Xrotatoin'",
+        9,
+    ),
     (lambda s: s.replace("CHANNELS 3", "CHANNELS 4"), "declares 4 channels, found 3", 10),
     (lambda s: s.replace("CHANNELS 3", "CHANNELS x"), "bad channel count", 9),
-    (lambda s: s.replace("Zposition Zrotation", "Xposition Zrotation"), "duplicate channel 'Xposition'", 5),
+    (
+        lambda s: s.replace("Zposition Zrotation", "Xposition Zrotation"),
+        "duplicate channel 'Xposition'",
+        5,
+    ),
     (lambda s: s.replace("JOINT Spine", "JOINT Hips"), "duplicate joint name 'Hips'", 6),
     (lambda s: s.replace("JOINT Spine", "JOINT"), "missing joint name", 6),
-    (lambda s: s.replace("  }\n}\nMOTION", "  }\nMOTION"), "missing '}' for joint 'Hips' opened at line 3", 14),
+    (
+        lambda s: s.replace("  }\n}\nMOTION", "  }\nMOTION"),
+        "missing '}' for joint 'Hips' opened at line 3",
+        14,
+    ),
     (lambda s: s.replace("    End Site\n    {", "    End Site\n"), "expected '{'", 12),
-    (lambda s: s.replace("    OFFSET 0 10 0\n", "    OFSET 0 10 0\n"), "unexpected token 'OFSET'", 8),
+    (
+        lambda s: s.replace("    OFFSET 0 10 0\n", "    OFSET 0 10 0\n"),
+        "unexpected token 'OFSET'",
+        8,
+    ),
     (lambda s: s.replace("    OFFSET 0 10 0\n", ""), "joint 'Spine' has no OFFSET", 7),
     (lambda s: s.replace("}\nMOTION", "}\n}\nMOTION"), "unexpected token '}' after the ROOT", 16),
     (lambda s: s.replace("}\nMOTION", "}\nROOT B\n{\n}\nMOTION"), "more than one ROOT", 16),
@@ -172,9 +202,21 @@ ERRORS = [
     (lambda s: s.split("MOTION")[0] + "MOTION", "nothing after MOTION", 16),
     (lambda s: s.replace("Frames: 2", "Frame: 2"), "expected 'Frames: <count>'", 17),
     (lambda s: s.replace("Frames: 2", "Frames: two"), "bad frame count 'two'", 17),
-    (lambda s: s.replace("Frames: 2", "Frames: 3"), "'Frames: 3' but the file has 2 motion rows", 20),
-    (lambda s: s.replace("Frames: 2", "Frames: 1"), "'Frames: 1' but the file has 2 motion rows", 20),
-    (lambda s: s.replace("Frame Time: 0.0333333", "Frame Time: 0"), "frame time must be positive", 18),
+    (
+        lambda s: s.replace("Frames: 2", "Frames: 3"),
+        "'Frames: 3' but the file has 2 motion rows",
+        20,
+    ),
+    (
+        lambda s: s.replace("Frames: 2", "Frames: 1"),
+        "'Frames: 1' but the file has 2 motion rows",
+        20,
+    ),
+    (
+        lambda s: s.replace("Frame Time: 0.0333333", "Frame Time: 0"),
+        "frame time must be positive",
+        18,
+    ),
     (lambda s: s.replace("Frame Time: 0.0333333", "Frame Time: fast"), "bad frame time", 18),
     (lambda s: s.replace("Frame Time: 0.0333333\n", ""), "expected 'Frame Time: <seconds>'", 18),
     (lambda s: s.replace("4 5 6 11", "4 5 11"), "motion row 2 has 8 values, expected 9", 20),
@@ -196,7 +238,9 @@ def test_strict_errors_carry_file_and_line(mutate, fragment, line) -> None:
 
 def test_absurd_nesting_is_a_bvh_error() -> None:
     deep = "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n"
-    deep += "".join(f"JOINT j{i}\n{{\nOFFSET 0 0 0\nCHANNELS 0\n" for i in range(5000)) + "}\n" * 5001
+    deep += (
+        "".join(f"JOINT j{i}\n{{\nOFFSET 0 0 0\nCHANNELS 0\n" for i in range(5000)) + "}\n" * 5001
+    )
     with pytest.raises(BVHError, match="nested too deeply"):
         parse_bvh(deep + "MOTION\nFrames: 1\nFrame Time: 1\n0\n")
 
@@ -217,8 +261,31 @@ def test_format_rejects_inconsistent_clips() -> None:
         format_bvh(BVHClip(clip.joints, 0.0, clip.motion))
 
 
-_VOCAB = ["{", "}", "OFFSET", "CHANNELS", "JOINT", "End", "Site", "ROOT", "MOTION", "Frames:", "Frame",
-          "Time:", "3", "-1.5", "1e400", "nan", "x", "Xrotation", "Yposition", "\n", "\r\n", "\t", " "]
+_VOCAB = [
+    "{",
+    "}",
+    "OFFSET",
+    "CHANNELS",
+    "JOINT",
+    "End",
+    "Site",
+    "ROOT",
+    "MOTION",
+    "Frames:",
+    "Frame",
+    "Time:",
+    "3",
+    "-1.5",
+    "1e400",
+    "nan",
+    "x",
+    "Xrotation",
+    "Yposition",
+    "\n",
+    "\r\n",
+    "\t",
+    " ",
+]
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -226,7 +293,9 @@ _VOCAB = ["{", "}", "OFFSET", "CHANNELS", "JOINT", "End", "Site", "ROOT", "MOTIO
 def test_fuzz_parse_bvh_returns_clip_or_bvherror(data) -> None:
     text = SMALL
     for _ in range(data.draw(st.integers(1, 4))):
-        kind = data.draw(st.sampled_from(["delete", "insert", "replace_token", "dup_line", "drop_line", "chars"]))
+        kind = data.draw(
+            st.sampled_from(["delete", "insert", "replace_token", "dup_line", "drop_line", "chars"])
+        )
         if kind == "delete" and text:
             i = data.draw(st.integers(0, len(text) - 1))
             j = data.draw(st.integers(i, min(len(text), i + 12)))

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skeleton_bvh_samples import MOCAP_DIR, build_bvh, cmu_daz_joints, cmu_motionbuilder_joints, random_motion
+from skeleton_bvh_samples import (
+    MOCAP_DIR,
+    build_bvh,
+    cmu_daz_joints,
+    cmu_motionbuilder_joints,
+    random_motion,
+)
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.bvh import format_bvh, parse_bvh, read_bvh
 from wiimocapd.skeleton.jointset import (
@@ -56,7 +62,9 @@ def test_bandai_pose_reproduces_source_fk(jointset) -> None:
     p_src, r_src = m.global_pose()
     # the Bandai files' non-root position channels equal the OFFSETs only to ~1e-5 cm: take the
     # clip's own (constant) translations for an exact comparison, the OFFSETs for a 1 µm one
-    exact_sk = skeleton_for_jointset(m.skeleton, jm, source_offsets=m.local_translations.mean(axis=0))
+    exact_sk = skeleton_for_jointset(
+        m.skeleton, jm, source_offsets=m.local_translations.mean(axis=0)
+    )
     p, r = pose_to_motion(pose, exact_sk).global_pose()
     np.testing.assert_allclose(p, p_src[:, src], atol=1e-6)
     sign_aligned_close(r, r_src[:, src], atol=1e-9)
@@ -111,7 +119,10 @@ def test_cmu_conventions_detected_and_composed(joints_fn, name, skipped) -> None
 def test_cmu_chains_compose_skipped_joints() -> None:
     m = _cmu_motion(cmu_motionbuilder_joints)
     jm = detect_joint_map(m.skeleton)
-    chains = {JOINTS_18.joints[i]: [m.skeleton.names[c] for c in ch] for i, ch in enumerate(jm.chains(m.skeleton))}
+    chains = {
+        JOINTS_18.joints[i]: [m.skeleton.names[c] for c in ch]
+        for i, ch in enumerate(jm.chains(m.skeleton))
+    }
     assert chains["Hips"] == ["Hips"]
     assert chains["Spine"] == ["LowerBack", "Spine"]
     assert chains["UpperLeg_L"] == ["LHipJoint", "LeftUpLeg"]
@@ -160,7 +171,12 @@ def test_pose_exports_to_bvh_and_back() -> None:
 def test_pose_vectors_are_hemisphere_consistent() -> None:
     m = mocap_motion()
     pose = extract_pose(m, BANDAI_MAP)
-    flipped = pose.local_rotations * np.where(np.random.default_rng(0).random(pose.local_rotations.shape[:2]) < 0.5, -1, 1)[..., None]
+    flipped = (
+        pose.local_rotations
+        * np.where(np.random.default_rng(0).random(pose.local_rotations.shape[:2]) < 0.5, -1, 1)[
+            ..., None
+        ]
+    )
     ref = quat.mean_quaternion(flipped)
     v = pose_vectors(flipped, ref)
     assert v.shape == (m.n_frames, 72)

@@ -65,9 +65,17 @@ def test_fk_three_joint_chain_by_hand() -> None:
     local = np.stack([rz, rx, quat.identity()])[None]
     pos, rot = forward_kinematics(sk, [[10.0, 0, 0]], local)
     np.testing.assert_allclose(pos[0], [[10, 0, 0], [8, 0, 0], [11, 0, 0]], atol=1e-12)
-    np.testing.assert_allclose(quat.to_matrix(rot[0, 2]), [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12)
+    np.testing.assert_allclose(
+        quat.to_matrix(rot[0, 2]), [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12
+    )
     # the same pose from BVH text
-    m = clip_to_motion(parse_bvh(chain_bvh("Zrotation Xrotation Yrotation", "90 0 0", "Zrotation Xrotation Yrotation", "0 90 0")))
+    m = clip_to_motion(
+        parse_bvh(
+            chain_bvh(
+                "Zrotation Xrotation Yrotation", "90 0 0", "Zrotation Xrotation Yrotation", "0 90 0"
+            )
+        )
+    )
     p2, r2 = m.global_pose()
     np.testing.assert_allclose(p2[0], pos[0], atol=1e-12)
     np.testing.assert_allclose(r2, rot, atol=1e-12)
@@ -79,28 +87,53 @@ def test_euler_order_follows_channel_list() -> None:
     ZXY: Rz90·Rx90·(0, 2, 0) = Rz90·(0, 0, 2) = (0, 0, 2)   → p_B = (10, 0, 2)
     XYZ: Rx90·Rz90·(0, 2, 0) = Rx90·(-2, 0, 0) = (-2, 0, 0) → p_B = (8, 0, 0)
     """
-    zxy = clip_to_motion(parse_bvh(chain_bvh("Zrotation Xrotation Yrotation", "90 90 0", "Zrotation Xrotation Yrotation", "0 0 0")))
-    xyz = clip_to_motion(parse_bvh(chain_bvh("Xrotation Yrotation Zrotation", "90 0 90", "Zrotation Xrotation Yrotation", "0 0 0")))
+    zxy = clip_to_motion(
+        parse_bvh(
+            chain_bvh(
+                "Zrotation Xrotation Yrotation", "90 90 0", "Zrotation Xrotation Yrotation", "0 0 0"
+            )
+        )
+    )
+    xyz = clip_to_motion(
+        parse_bvh(
+            chain_bvh(
+                "Xrotation Yrotation Zrotation", "90 0 90", "Zrotation Xrotation Yrotation", "0 0 0"
+            )
+        )
+    )
     np.testing.assert_allclose(zxy.global_pose()[0][0, 1], [10, 0, 2], atol=1e-12)
     np.testing.assert_allclose(xyz.global_pose()[0][0, 1], [8, 0, 0], atol=1e-12)
-    # p_C: ZXY: + Rz·Rx·(0,0,3) = Rz·(0,-3,0) = (3,0,0); XYZ: + Rx·Rz·(0,0,3) = Rx·(0,0,3) = (0,-3,0)
+    # p_C: ZXY: + Rz·Rx·(0,0,3) = Rz·(0,-3,0) = (3,0,0);
+    #      XYZ: + Rx·Rz·(0,0,3) = Rx·(0,0,3) = (0,-3,0)
     np.testing.assert_allclose(zxy.global_pose()[0][0, 2], [13, 0, 2], atol=1e-12)
     np.testing.assert_allclose(xyz.global_pose()[0][0, 2], [8, -3, 0], atol=1e-12)
 
 
 def test_partial_and_repeated_rotation_channels() -> None:
-    text = chain_bvh("Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Zrotation", "30 90 -30")
+    text = chain_bvh(
+        "Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Zrotation", "30 90 -30"
+    )
     m = clip_to_motion(parse_bvh(text))
-    expect = quat.multiply(quat.multiply(quat.from_axis_angle([0, 0, 1], np.pi / 6), quat.from_axis_angle([1, 0, 0], np.pi / 2)),
-                           quat.from_axis_angle([0, 0, 1], -np.pi / 6))
+    expect = quat.multiply(
+        quat.multiply(
+            quat.from_axis_angle([0, 0, 1], np.pi / 6), quat.from_axis_angle([1, 0, 0], np.pi / 2)
+        ),
+        quat.from_axis_angle([0, 0, 1], -np.pi / 6),
+    )
     np.testing.assert_allclose(m.local_rotations[0, 1], expect, atol=1e-12)
-    one = text.replace("CHANNELS 3 Zrotation Xrotation Zrotation", "CHANNELS 1 Xrotation").replace("30 90 -30", "90")
+    one = text.replace("CHANNELS 3 Zrotation Xrotation Zrotation", "CHANNELS 1 Xrotation").replace(
+        "30 90 -30", "90"
+    )
     m1 = clip_to_motion(parse_bvh(one))
-    np.testing.assert_allclose(m1.local_rotations[0, 1], quat.from_axis_angle([1, 0, 0], np.pi / 2), atol=1e-12)
+    np.testing.assert_allclose(
+        m1.local_rotations[0, 1], quat.from_axis_angle([1, 0, 0], np.pi / 2), atol=1e-12
+    )
 
 
 def test_position_channels_override_offsets_per_axis() -> None:
-    text = chain_bvh("Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Yrotation", "0 0 0")
+    text = chain_bvh(
+        "Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Yrotation", "0 0 0"
+    )
     text = text.replace("\t\tCHANNELS 3 Zrotation Xrotation Yrotation\n\t\tJOINT C",
                         "\t\tCHANNELS 4 Yposition Zrotation Xrotation Yrotation\n\t\tJOINT C")
     text = text.replace("10 0 0 0 0 0 0 0 0", "10 0 0 0 0 0 5 0 0 0")
@@ -108,7 +141,13 @@ def test_position_channels_override_offsets_per_axis() -> None:
     assert m.local_translations is not None
     np.testing.assert_allclose(m.local_translations[0, 1], [0, 5, 0])
     np.testing.assert_allclose(m.global_pose()[0][0, 1], [10, 5, 0])
-    root_only = clip_to_motion(parse_bvh(chain_bvh("Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Yrotation", "0 0 0")))
+    root_only = clip_to_motion(
+        parse_bvh(
+            chain_bvh(
+                "Zrotation Xrotation Yrotation", "0 0 0", "Zrotation Xrotation Yrotation", "0 0 0"
+            )
+        )
+    )
     assert root_only.local_translations is None
     np.testing.assert_allclose(root_only.root_position, [[10, 0, 0]])
 
@@ -179,7 +218,11 @@ def test_resample_cubic_beats_linear_on_a_smooth_path() -> None:
     linear = (path[:-1] + path[1:]) / 2
     err_linear = np.max(np.abs(linear - truth[1::2]))
     assert err_cubic < err_linear / 20
-    np.testing.assert_allclose(quat.geodesic_angle(r.local_rotations[:, 0], quat.from_axis_angle([0, 1, 0], 3 * tt)), 0, atol=1e-9)
+    np.testing.assert_allclose(
+        quat.geodesic_angle(r.local_rotations[:, 0], quat.from_axis_angle([0, 1, 0], 3 * tt)),
+        0,
+        atol=1e-9,
+    )
     down = resample(m, 10.0)
     assert down.n_frames == 11
     np.testing.assert_array_equal(down.root_position, path[::3])
@@ -194,7 +237,9 @@ def test_tpose_first_frame_detection() -> None:
     assert d.n_frames == 29
     np.testing.assert_array_equal(d.local_rotations, m.local_rotations[1:])
     assert not is_tpose_first_frame(d)
-    natural = clip_to_motion(parse_bvh(build_bvh(joints, random_motion(joints, 30, tpose_first=False))))
+    natural = clip_to_motion(
+        parse_bvh(build_bvh(joints, random_motion(joints, 30, tpose_first=False)))
+    )
     assert not is_tpose_first_frame(natural)
     assert drop_tpose_frame(natural) is natural
     assert not is_tpose_first_frame(clip_to_motion(mocap_clip()))

@@ -30,14 +30,22 @@ def test_axis_conventions_active_right_handed() -> None:
 def test_multiply_applies_right_operand_first() -> None:
     a, b = random_quats(2, 1)
     v = np.array([0.3, -1.2, 2.0])
-    np.testing.assert_allclose(quat.rotate(quat.multiply(a, b), v), quat.rotate(a, quat.rotate(b, v)))
-    np.testing.assert_allclose(quat.to_matrix(quat.multiply(a, b)), quat.to_matrix(a) @ quat.to_matrix(b))
+    np.testing.assert_allclose(
+        quat.rotate(quat.multiply(a, b), v), quat.rotate(a, quat.rotate(b, v))
+    )
+    np.testing.assert_allclose(
+        quat.to_matrix(quat.multiply(a, b)), quat.to_matrix(a) @ quat.to_matrix(b)
+    )
 
 
 def test_q_times_conjugate_is_identity_and_vectorised() -> None:
     q = random_quats(60).reshape(3, 5, 4, 4)
-    np.testing.assert_allclose(quat.multiply(q, quat.conjugate(q)), quat.identity((3, 5, 4)), atol=1e-15)
-    np.testing.assert_allclose(quat.multiply(quat.inverse(2 * q), 2 * q), quat.identity((3, 5, 4)), atol=1e-15)
+    np.testing.assert_allclose(
+        quat.multiply(q, quat.conjugate(q)), quat.identity((3, 5, 4)), atol=1e-15
+    )
+    np.testing.assert_allclose(
+        quat.multiply(quat.inverse(2 * q), 2 * q), quat.identity((3, 5, 4)), atol=1e-15
+    )
     np.testing.assert_allclose(np.linalg.norm(quat.normalize(3 * q), axis=-1), 1.0)
     with pytest.raises(ValueError):
         quat.normalize(np.zeros(4))
@@ -63,7 +71,9 @@ def test_euler_matches_scipy_and_round_trips(order: str) -> None:
         assert same_rotation(q, ref)
         np.testing.assert_allclose(quat.to_euler(q, order, intrinsic=intrinsic), ang, atol=1e-10)
     np.testing.assert_allclose(
-        quat.from_euler(np.rad2deg(ang), order, degrees=True), quat.from_euler(ang, order), atol=1e-15
+        quat.from_euler(np.rad2deg(ang), order, degrees=True),
+        quat.from_euler(ang, order),
+        atol=1e-15,
     )
 
 
@@ -72,7 +82,9 @@ def test_bvh_zxy_is_rz_rx_ry_on_column_vectors() -> None:
     rz = quat.to_matrix(quat.from_axis_angle([0, 0, 1], z))
     rx = quat.to_matrix(quat.from_axis_angle([1, 0, 0], x))
     ry = quat.to_matrix(quat.from_axis_angle([0, 1, 0], y))
-    np.testing.assert_allclose(quat.to_matrix(quat.from_euler([z, x, y], "ZXY")), rz @ rx @ ry, atol=1e-15)
+    np.testing.assert_allclose(
+        quat.to_matrix(quat.from_euler([z, x, y], "ZXY")), rz @ rx @ ry, atol=1e-15
+    )
     np.testing.assert_allclose(
         quat.to_matrix(quat.from_euler([z, x, y], "ZXY", intrinsic=False)), ry @ rx @ rz, atol=1e-15
     )
@@ -111,8 +123,12 @@ def test_log_exp_inverse_and_small_angles() -> None:
     np.testing.assert_allclose(quat.log(quat.exp(r)), r, atol=1e-10)
     tiny = np.array([1e-9, -2e-9, 3e-10])
     np.testing.assert_allclose(quat.log(quat.exp(tiny)), tiny, rtol=1e-9)
-    np.testing.assert_allclose(np.linalg.norm(quat.log(q), axis=-1), quat.geodesic_angle(q, quat.identity()))
-    np.testing.assert_allclose(quat.log(q), Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_rotvec(), atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(quat.log(q), axis=-1), quat.geodesic_angle(q, quat.identity())
+    )
+    np.testing.assert_allclose(
+        quat.log(q), Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_rotvec(), atol=1e-12
+    )
 
 
 def test_geodesic_symmetric_sign_blind_triangle() -> None:
@@ -126,7 +142,9 @@ def test_geodesic_symmetric_sign_blind_triangle() -> None:
     qz = quat.from_axis_angle([0, 0, 1], 0.5)
     np.testing.assert_allclose(quat.geodesic_angle(quat.identity(), qz), 0.5)
     # the acos formula from ANCHORS §4 (for unit inputs)
-    np.testing.assert_allclose(dab, 2 * np.arccos(np.minimum(1, np.abs(np.sum(a * b, -1)))), atol=1e-7)
+    np.testing.assert_allclose(
+        dab, 2 * np.arccos(np.minimum(1, np.abs(np.sum(a * b, -1)))), atol=1e-7
+    )
 
 
 def test_align_hemisphere_to_per_joint_reference_not_w_positive() -> None:
@@ -166,7 +184,9 @@ def test_mean_quaternion() -> None:
     assert quat.geodesic_angle(m, base) < 0.01
     a, b = quat.from_axis_angle([0, 0, 1], 0.0), quat.from_axis_angle([0, 0, 1], 1.0)
     m2 = quat.mean_quaternion(np.stack([a, -b]), weights=[3, 1])
-    assert quat.geodesic_angle(m2, quat.slerp(a, b, 0.25)) < 0.03  # chordal mean ≈ geodesic for small spreads
+    assert (
+        quat.geodesic_angle(m2, quat.slerp(a, b, 0.25)) < 0.03
+    )  # chordal mean ≈ geodesic for small spreads
     per_joint = quat.mean_quaternion(samples.reshape(100, 5, 4))
     assert per_joint.shape == (5, 4)
 
@@ -184,7 +204,9 @@ def test_swing_twist_and_remove_heading() -> None:
     np.testing.assert_allclose(tilt[:, 2], 0, atol=1e-12)  # no component about Y
     # gravity in the body frame is unchanged: the accelerometers cannot tell tilt from root
     g = np.array([0, -9.81, 0])
-    np.testing.assert_allclose(quat.rotate(quat.conjugate(tilt), g), quat.rotate(quat.conjugate(q), g), atol=1e-12)
+    np.testing.assert_allclose(
+        quat.rotate(quat.conjugate(tilt), g), quat.rotate(quat.conjugate(q), g), atol=1e-12
+    )
     # a pure heading change leaves the tilt alone
     yaw = quat.from_axis_angle(up, 1.3)
     np.testing.assert_allclose(quat.remove_heading(quat.multiply(yaw, q)), tilt, atol=1e-12)

@@ -47,7 +47,8 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
     """Yield one frame per ``1/rate_hz`` of timeline time from ``t_begin``.
 
     Links that hold a transport (replay or simulated) start their session at ``t_begin``; a link
-    without one (absent controller) yields flagged sensors until its opener succeeds. Reports are handled strictly in arrival order across controllers, and every
+    without one (absent controller) yields flagged sensors until its opener succeeds. Reports are
+    handled strictly in arrival order across controllers, and every
     report that arrived at or before a tick is in that tick's snapshot. The stream ends at
     ``t_end``, or when every replayed controller has reached the end of its recording.
 

@@ -1,7 +1,7 @@
 """Run the daemon: capture (controllers, simulator or a recording), estimate poses, publish them.
 
-Live controllers by default (hidraw, the slots of ``[[controllers.slot]]``); ``--simulate`` uses four
-simulated Wii Remotes on the real clock; ``--replay FILE.hid`` replays a recording as it was
+Live controllers by default (hidraw, the slots of ``[[controllers.slot]]``); ``--simulate`` uses
+four simulated Wii Remotes on the real clock; ``--replay FILE.hid`` replays a recording as it was
 recorded (``--fast``: as fast as possible, ``--loop``: over and over, ``t`` keeps growing). The
 config is ``/etc/wiimocapd/wiimocapd.toml`` unless ``--config`` names one (a missing default
 file means built-in defaults); flags override it. The model is ``--model``, else the config's

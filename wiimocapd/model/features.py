@@ -63,7 +63,9 @@ def encode_poses(local_rotations: NDArray[np.float64],
     return quat.align_hemisphere(q, reference).reshape(q.shape[0], -1)
 
 
-def decode_poses(vectors: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
+def decode_poses(
+    vectors: NDArray[np.float64], reference: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """(n, 4J) vectors -> (n, J, 4) unit quaternions in the reference's hemisphere.
 
     A joint whose vector is (numerically) zero falls back to its reference rotation. The root

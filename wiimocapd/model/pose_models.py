@@ -1120,4 +1120,10 @@ Xie2008.default_cutoff_hz = 3.0  # type: ignore[attr-defined]
 LimbNet.default_cutoff_hz = 4.0  # type: ignore[attr-defined]
 
 METHODS: dict[str, type[PoseMethod]] = {
-    "limbnet": LimbNet, "limbheads": LimbHeads, "xie2008": Xie2008, "mean": MeanPose, "ridge": RidgePose, "knn": KNNPose}
+    "limbnet": LimbNet,
+    "limbheads": LimbHeads,
+    "xie2008": Xie2008,
+    "mean": MeanPose,
+    "ridge": RidgePose,
+    "knn": KNNPose,
+}

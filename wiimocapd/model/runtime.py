@@ -124,7 +124,9 @@ class PoseModel:
 
     # -- batch ----------------------------------------------------------------------------------
 
-    def _check_inputs(self, X: Any, available: Any) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    def _check_inputs(
+        self, X: Any, available: Any
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         Xa = np.asarray(X, dtype=np.float64)
         if Xa.ndim != 2 or Xa.shape[1] != 3 * self.n_sensors:
             raise ValueError(f"X: expected shape (n, {3 * self.n_sensors}) for sensors "
@@ -161,7 +163,9 @@ class PoseModel:
             V[some], cl[some] = self._method.predict(W[some], au[some])
         return V, cl, au
 
-    def predict(self, X: Any, available: Any = None, smooth: str = "offline") -> NDArray[np.float64]:
+    def predict(
+        self, X: Any, available: Any = None, smooth: str = "offline"
+    ) -> NDArray[np.float64]:
         """Poses (n, J, 4) for a sequence of frames X (n, 3 * n_sensors) in g.
 
         Parameters

@@ -85,7 +85,9 @@ class SensorTrack:
         n_frames, n_sensors = self.positions_m.shape[:2]
         if n_frames < 4:
             raise ValueError(f"expected at least 4 frames, got {n_frames}")
-        self._spline = CubicSpline(self.t_frames, self.positions_m, axis=0)  # not-a-knot: exact for constant acceleration
+        self._spline = CubicSpline(
+            self.t_frames, self.positions_m, axis=0
+        )  # not-a-knot: exact for constant acceleration
         self._acc = self._spline.derivative(2)
         self._slerps = [Slerp(self.t_frames, _wxyz_to_rot(self.rotations[:, k]))
                         for k in range(n_sensors)]

@@ -147,8 +147,14 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
         frames = list(run_timeline(links, buffer, t_end=t_end, device_clocks=clocks))
     if writer is not None:
         writer.close()
-    return SynthResult(frames, offset_s, f_true, n_reports[0], track, {"take": take.name, "profile": profile.name, "seed": seed,
-                        "offset_s": offset_s})
+    return SynthResult(
+        frames,
+        offset_s,
+        f_true,
+        n_reports[0],
+        track,
+        {"take": take.name, "profile": profile.name, "seed": seed, "offset_s": offset_s},
+    )
 
 
 def frames_for_take(result: SynthResult, n_take_frames: int, rate_hz: float = 60.0

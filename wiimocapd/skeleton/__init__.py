@@ -1,4 +1,4 @@
-"""Skeletons and poses: BVH I/O, quaternions ``[w, x, y, z]``, forward kinematics, the 18-joint pose set.
+"""Skeletons and poses: BVH I/O, quaternions ``[w, x, y, z]``, forward kinematics, 18-joint set.
 
 Pure numpy/scipy; the only file I/O is ``read_bvh``/``write_bvh``/``load_motion``.
 """

@@ -1,13 +1,14 @@
 """BVH reader and writer for real-world files (any hierarchy, any per-joint channel list).
 
-``parse_bvh`` keeps the file's content as read: joints in file (depth-first) order, channels as listed,
-motion values as numbers in file units (usually cm and degrees). Interpretation (Euler order, position
-channels, radians, quaternions) lives in ``kinematics.clip_to_motion``.
+``parse_bvh`` keeps the file's content as read: joints in file (depth-first) order, channels as
+listed, motion values as numbers in file units (usually cm and degrees). Interpretation (Euler
+order, position channels, radians, quaternions) lives in ``kinematics.clip_to_motion``.
 
 Grammar accepted (whitespace, tabs, CRLF and blank lines anywhere are fine)::
 
     HIERARCHY
-    ROOT <name>  { OFFSET x y z  CHANNELS n <channel>*n  (JOINT <name> {...} | End Site { OFFSET x y z })* }
+    ROOT <name>  { OFFSET x y z  CHANNELS n <channel>*n
+                   (JOINT <name> {...} | End Site { OFFSET x y z })* }
     MOTION
     Frames: <int>
     Frame Time: <seconds>
@@ -71,7 +72,7 @@ class BVHClip:
     joints: list[BVHJoint]
     frame_time_s: float
     motion: NDArray[np.float64]
-    """Shape (n_frames, n_channels): values in file units and degrees, columns in joint/channel order."""
+    """Shape (n_frames, n_channels): file units and degrees, columns in joint/channel order."""
     path: str = "<bvh>"
 
     @property
@@ -90,7 +91,7 @@ class BVHClip:
         return [j.name for j in self.joints]
 
     def channel_start(self) -> NDArray[np.intp]:
-        """First motion column of each joint, shape (n_joints,), so ``motion[:, s[j]:s[j]+len(channels)]``."""
+        """First motion column per joint, shape (n_joints,): ``motion[:, s[j]:s[j]+len(ch)]``."""
         counts = [len(j.channels) for j in self.joints]
         return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
 
@@ -142,7 +143,11 @@ class _Tokens:
 
     def rest_of_line(self, line: int) -> list[tuple[str, int]]:
         out = []
-        while self.pos < len(self.toks) and self.toks[self.pos][1] == line and self.toks[self.pos][0] != "{":
+        while (
+            self.pos < len(self.toks)
+            and self.toks[self.pos][1] == line
+            and self.toks[self.pos][0] != "{"
+        ):
             out.append(self.toks[self.pos])
             self.pos += 1
         return out
@@ -263,7 +268,9 @@ def _parse_hierarchy_tokens(t: _Tokens) -> list[BVHJoint]:
     if extra is not None:
         if extra[0].upper() == "ROOT":
             raise t.error("more than one ROOT is not supported", extra[1])
-        raise t.error(f"unexpected token {extra[0]!r} after the ROOT joint, expected 'MOTION'", extra[1])
+        raise t.error(
+            f"unexpected token {extra[0]!r} after the ROOT joint, expected 'MOTION'", extra[1]
+        )
     return joints
 
 
@@ -322,7 +329,9 @@ def _parse_motion(
         tokens.extend(parts)
     if len(row_lines) != n_frames:
         at = row_lines[-1] if row_lines else first_line + n - 1
-        raise BVHError(f"'Frames: {n_frames}' but the file has {len(row_lines)} motion rows", path, at)
+        raise BVHError(
+            f"'Frames: {n_frames}' but the file has {len(row_lines)} motion rows", path, at
+        )
     try:
         values = np.array(tokens, dtype=np.float64)
     except ValueError:
@@ -331,12 +340,16 @@ def _parse_motion(
                 try:
                     float(tok)
                 except ValueError:
-                    raise BVHError(f"bad number {tok!r} in motion row {r + 1}", path, row_lines[r]) from None
+                    raise BVHError(
+                        f"bad number {tok!r} in motion row {r + 1}", path, row_lines[r]
+                    ) from None
         raise  # pragma: no cover - numpy and float() disagree
     if values.size and not np.all(np.isfinite(values)):
         bad = int(np.flatnonzero(~np.isfinite(values))[0])
         r = bad // n_channels
-        raise BVHError(f"non-finite value {tokens[bad]!r} in motion row {r + 1}", path, row_lines[r])
+        raise BVHError(
+            f"non-finite value {tokens[bad]!r} in motion row {r + 1}", path, row_lines[r]
+        )
     return frame_time, values.reshape(n_frames, n_channels)
 
 
@@ -366,7 +379,11 @@ def parse_bvh(text: str, path: str = "<bvh>") -> BVHClip:
         _parse_hierarchy(lines, path)  # reports hierarchy errors first
         raise BVHError("missing MOTION section", path, len(lines))
     if lines[motion_at].split() != [lines[motion_at].split()[0]]:
-        raise BVHError(f"unexpected text after MOTION: {lines[motion_at].strip()[6:].strip()!r}", path, motion_at + 1)
+        raise BVHError(
+            f"unexpected text after MOTION: {lines[motion_at].strip()[6:].strip()!r}",
+            path,
+            motion_at + 1,
+        )
     joints = _parse_hierarchy(lines[:motion_at], path)
     n_channels = sum(len(j.channels) for j in joints)
     if n_channels == 0:
@@ -428,7 +445,9 @@ def format_bvh(clip: BVHClip, precision: int = 6) -> str:
         if j.parent < 0:
             roots.append(i)
         elif j.parent >= i:
-            raise ValueError(f"joint {j.name!r} comes before its parent; joints must be depth-first")
+            raise ValueError(
+                f"joint {j.name!r} comes before its parent; joints must be depth-first"
+            )
         else:
             children[j.parent].append(i)
         for c in j.channels:
@@ -479,7 +498,9 @@ def format_bvh(clip: BVHClip, precision: int = 6) -> str:
     return "\n".join(out) + "\n" + (body + "\n" if body else "")
 
 
-def write_bvh(clip: BVHClip, path_or_file: str | os.PathLike[str] | IO[str], precision: int = 6) -> None:
+def write_bvh(
+    clip: BVHClip, path_or_file: str | os.PathLike[str] | IO[str], precision: int = 6
+) -> None:
     """Write a clip as BVH to a path or an open text file.
 
     Parameters

@@ -75,8 +75,12 @@ class JointSet:
             raise ValueError("need one parent per joint")
         if len(set(self.joints)) != len(self.joints):
             raise ValueError("joint names must be unique")
-        if self.parents[0] != -1 or any(not (0 <= p < j) for j, p in enumerate(self.parents) if j > 0):
-            raise ValueError("joint 0 must be the only root and every parent must precede its child")
+        if self.parents[0] != -1 or any(
+            not (0 <= p < j) for j, p in enumerate(self.parents) if j > 0
+        ):
+            raise ValueError(
+                "joint 0 must be the only root and every parent must precede its child"
+            )
 
     @property
     def n_joints(self) -> int:
@@ -170,7 +174,9 @@ class JointMap:
         """
         miss = self.missing(skeleton)
         if miss:
-            raise JointMapError(f"skeleton lacks joints needed by map {self.name!r}: {', '.join(miss)}")
+            raise JointMapError(
+                f"skeleton lacks joints needed by map {self.name!r}: {', '.join(miss)}"
+            )
         src = [skeleton.index(s) for s in self.sources]
         out: list[list[int]] = []
         for i, j in enumerate(src):
@@ -182,7 +188,8 @@ class JointMap:
             stop = src[p]
             if stop not in up[1:]:
                 raise JointMapError(
-                    f"map {self.name!r}: source joint {self.sources[p]!r} (for {self.jointset.joints[p]}) "
+                    f"map {self.name!r}: source joint {self.sources[p]!r} "
+                    f"(for {self.jointset.joints[p]}) "
                     f"is not an ancestor of {self.sources[i]!r} (for {self.jointset.joints[i]})"
                 )
             out.append(up[: up.index(stop)][::-1])
@@ -250,7 +257,7 @@ CONVENTIONS: dict[str, Mapping[str, str]] = {
 
 
 def make_joint_map(name: str, names: Mapping[str, str], jointset: JointSet = JOINTS_18) -> JointMap:
-    """A JointMap for ``jointset`` from a set-joint → source-joint name table (extra entries ignored)."""
+    """A JointMap for ``jointset`` from a set-joint → source-joint name table (extras ignored)."""
     miss = [j for j in jointset.joints if j not in names]
     if miss:
         raise ValueError(f"name table {name!r} has no entry for {', '.join(miss)}")
@@ -280,7 +287,8 @@ def detect_joint_map(skeleton: Skeleton, jointset: JointSet = JOINTS_18) -> Join
         reports.append(f"{conv} misses {', '.join(miss)}")
     shown = ", ".join(skeleton.names[:30]) + (", ..." if skeleton.n_joints > 30 else "")
     raise JointMapError(
-        f"no known joint naming fits this skeleton ({skeleton.n_joints} joints: {shown}); " + "; ".join(reports)
+        f"no known joint naming fits this skeleton ({skeleton.n_joints} joints: {shown}); "
+        + "; ".join(reports)
     )
 
 
@@ -300,7 +308,9 @@ class Pose:
         self.root_position = np.asarray(self.root_position, dtype=np.float64)
         n = self.root_position.shape[0]
         if self.root_position.shape != (n, 3):
-            raise ValueError(f"root_position must have shape (n_frames, 3), got {self.root_position.shape}")
+            raise ValueError(
+                f"root_position must have shape (n_frames, 3), got {self.root_position.shape}"
+            )
         if self.local_rotations.shape != (n, self.jointset.n_joints, 4):
             raise ValueError(
                 f"local_rotations must have shape ({n}, {self.jointset.n_joints}, 4), "
@@ -375,9 +385,13 @@ def skeleton_for_jointset(
     js = joint_map.jointset
     chains = joint_map.chains(skeleton)
     src = [c[-1] for c in chains]
-    offs = skeleton.offsets if source_offsets is None else np.asarray(source_offsets, dtype=np.float64)
+    offs = (
+        skeleton.offsets if source_offsets is None else np.asarray(source_offsets, dtype=np.float64)
+    )
     if offs.shape != skeleton.offsets.shape:
-        raise ValueError(f"source_offsets must have shape {skeleton.offsets.shape}, got {offs.shape}")
+        raise ValueError(
+            f"source_offsets must have shape {skeleton.offsets.shape}, got {offs.shape}"
+        )
     rest = skeleton.rest_rotations[None]
     gpos, grot = forward_kinematics(skeleton, offs[None, 0], rest, offs[None])
     gpos, grot = gpos[0], grot[0]
@@ -422,7 +436,9 @@ def pose_to_motion(pose: Pose, skeleton: Skeleton) -> Motion:
     """
     if skeleton.names != pose.jointset.joints or skeleton.parents != pose.jointset.parents:
         raise ValueError(f"skeleton does not match joint set {pose.jointset.name!r}")
-    return Motion(skeleton, pose.frame_time_s, pose.root_position.copy(), pose.local_rotations.copy())
+    return Motion(
+        skeleton, pose.frame_time_s, pose.root_position.copy(), pose.local_rotations.copy()
+    )
 
 
 def pose_vectors(local_rotations: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:

@@ -63,11 +63,19 @@ class Skeleton:
             raise ValueError(f"offsets must have shape ({n}, 3), got {offsets.shape}")
         if len(self.parents) != n or n == 0:
             raise ValueError(f"need one parent per joint ({n} names, {len(self.parents)} parents)")
-        if self.parents[0] != -1 or any(not (0 <= p < j) for j, p in enumerate(self.parents) if j > 0):
-            raise ValueError("joint 0 must be the only root and every parent must precede its child")
+        if self.parents[0] != -1 or any(
+            not (0 <= p < j) for j, p in enumerate(self.parents) if j > 0
+        ):
+            raise ValueError(
+                "joint 0 must be the only root and every parent must precede its child"
+            )
         if len(set(self.names)) != n:
             raise ValueError("joint names must be unique")
-        rest = quat.identity(n) if self.rest_rotations is None else np.asarray(self.rest_rotations, float)
+        rest = (
+            quat.identity(n)
+            if self.rest_rotations is None
+            else np.asarray(self.rest_rotations, float)
+        )
         if rest.shape != (n, 4):
             raise ValueError(f"rest_rotations must have shape ({n}, 4), got {rest.shape}")
         ends = tuple(self.end_sites) if self.end_sites else (None,) * n
@@ -78,7 +86,9 @@ class Skeleton:
         object.__setattr__(self, "offsets", offsets)
         object.__setattr__(self, "rest_rotations", quat.normalize(rest))
         object.__setattr__(
-            self, "end_sites", tuple(None if e is None else np.asarray(e, dtype=np.float64) for e in ends)
+            self,
+            "end_sites",
+            tuple(None if e is None else np.asarray(e, dtype=np.float64) for e in ends),
         )
 
     @property
@@ -118,21 +128,26 @@ class Motion:
     local_rotations: NDArray[np.float64]
     """Shape (n_frames, n_joints, 4), ``[w, x, y, z]``."""
     local_translations: NDArray[np.float64] | None = None
-    """Shape (n_frames, n_joints, 3) or None (= the skeleton offsets). Row 0 is ignored (root_position)."""
+    """Shape (n_frames, n_joints, 3) or None (= skeleton offsets); row 0 unused (root_position)."""
 
     def __post_init__(self) -> None:
         self.root_position = np.asarray(self.root_position, dtype=np.float64)
         self.local_rotations = np.asarray(self.local_rotations, dtype=np.float64)
         n, j = self.root_position.shape[0], self.skeleton.n_joints
         if self.root_position.shape != (n, 3):
-            raise ValueError(f"root_position must have shape (n_frames, 3), got {self.root_position.shape}")
+            raise ValueError(
+                f"root_position must have shape (n_frames, 3), got {self.root_position.shape}"
+            )
         if self.local_rotations.shape != (n, j, 4):
-            raise ValueError(f"local_rotations must have shape ({n}, {j}, 4), got {self.local_rotations.shape}")
+            raise ValueError(
+                f"local_rotations must have shape ({n}, {j}, 4), got {self.local_rotations.shape}"
+            )
         if self.local_translations is not None:
             self.local_translations = np.asarray(self.local_translations, dtype=np.float64)
             if self.local_translations.shape != (n, j, 3):
                 raise ValueError(
-                    f"local_translations must have shape ({n}, {j}, 3), got {self.local_translations.shape}"
+                    f"local_translations must have shape ({n}, {j}, 3), "
+                    f"got {self.local_translations.shape}"
                 )
         if not (np.isfinite(self.frame_time_s) and self.frame_time_s > 0):
             raise ValueError(f"frame_time_s must be positive, got {self.frame_time_s}")
@@ -150,7 +165,9 @@ class Motion:
     def translations(self) -> NDArray[np.float64]:
         """Per-frame local translations, shape (n_frames, n_joints, 3), root row = root_position."""
         if self.local_translations is None:
-            t = np.broadcast_to(self.skeleton.offsets, (self.n_frames, self.skeleton.n_joints, 3)).copy()
+            t = np.broadcast_to(
+                self.skeleton.offsets, (self.n_frames, self.skeleton.n_joints, 3)
+            ).copy()
         else:
             t = self.local_translations.copy()
         t[:, 0] = self.root_position
@@ -158,7 +175,9 @@ class Motion:
 
     def global_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``forward_kinematics`` of this motion: (positions (n, J, 3), rotations (n, J, 4))."""
-        return forward_kinematics(self.skeleton, self.root_position, self.local_rotations, self.local_translations)
+        return forward_kinematics(
+            self.skeleton, self.root_position, self.local_rotations, self.local_translations
+        )
 
     def slice(self, start: int | None = None, stop: int | None = None) -> Motion:
         """Frames ``start:stop`` as a new Motion (arrays copied)."""
@@ -218,7 +237,9 @@ def clip_to_motion(clip: BVHClip) -> Motion:
         elif axes:
             q = quat.identity(n)
             for col, ax in zip(rot_cols, axes):
-                q = quat.multiply(q, quat.from_axis_angle(np.eye(3)[_AXIS[ax]], np.deg2rad(motion[:, col])))
+                q = quat.multiply(
+                    q, quat.from_axis_angle(np.eye(3)[_AXIS[ax]], np.deg2rad(motion[:, col]))
+                )
             rot[:, j] = q
     for order, (idx, cols) in groups.items():
         angles = motion[:, np.array(cols)]  # (n, len(idx), 3)
@@ -293,7 +314,8 @@ def motion_to_clip(
     ----------
     motion : Motion
     channel_order : str
-        Rotation channel order for every joint, e.g. ``"ZXY"`` (the shared database) or ``"ZYX"`` (CMU).
+        Rotation channel order for every joint, e.g. ``"ZXY"`` (the shared database) or ``"ZYX"``
+        (CMU).
     with_positions : {"root", "all", "auto"}
         Which joints get ``Xposition Yposition Zposition``: the root only; every joint; or the root
         plus joints whose translations differ from their OFFSET by more than ``tolerance``.
@@ -322,7 +344,8 @@ def motion_to_clip(
     if with_positions == "root" and np.any(moved[1:]):
         names = [sk.names[j] for j in np.flatnonzero(moved) if j > 0]
         raise ValueError(
-            f"joints {names} have translations that differ from their OFFSET; use with_positions='auto'"
+            f"joints {names} have translations that differ from their OFFSET; "
+            "use with_positions='auto'"
         )
     has_pos = np.ones(nj, dtype=bool) if with_positions == "all" else moved
     euler = quat.to_euler(motion.local_rotations, order, intrinsic=True, degrees=True)  # (n, nj, 3)
@@ -351,7 +374,7 @@ def motion_to_clip(
 
 
 def _snapped_rate(frame_time_s: float) -> float:
-    """Source rate, snapped to an integer Hz within 1e-4 relative (BVH prints 0.0333333 for 1/30)."""
+    """Source rate, snapped to an integer Hz within 1e-4 (BVH writes 0.0333333 for 1/30)."""
     rate = 1.0 / frame_time_s
     r = round(rate)
     return float(r) if r > 0 and abs(rate - r) <= 1e-4 * rate else rate
@@ -430,11 +453,13 @@ def is_tpose_first_frame(motion: Motion, rest_tol_deg: float = 5.0, jump_deg: fl
     d0 = np.rad2deg(quat.geodesic_angle(lr[0], rest))
     d1 = np.rad2deg(quat.geodesic_angle(lr[1], rest))
     jump = np.rad2deg(quat.geodesic_angle(lr[0], lr[1]))
-    return bool(np.all(d0 <= rest_tol_deg) and not np.all(d1 <= rest_tol_deg) and np.mean(jump) >= jump_deg)
+    return bool(
+        np.all(d0 <= rest_tol_deg) and not np.all(d1 <= rest_tol_deg) and np.mean(jump) >= jump_deg
+    )
 
 
 def drop_tpose_frame(motion: Motion, rest_tol_deg: float = 5.0, jump_deg: float = 10.0) -> Motion:
-    """The motion without its first frame if ``is_tpose_first_frame`` says it is a T-pose, else itself.
+    """The motion without its first frame if ``is_tpose_first_frame`` finds a T-pose, else itself.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Unit quaternions as numpy arrays ``[..., 4]`` in ``[w, x, y, z]`` order (Hamilton, active rotations).
+"""Unit quaternions as numpy arrays ``[..., 4]``, ``[w, x, y, z]`` order (Hamilton, active).
 
 Conventions (the whole project relies on them):
 
@@ -7,11 +7,12 @@ Conventions (the whole project relies on them):
 * Hamilton product, active rotations: ``rotate(q, v) = q v q*`` and ``to_matrix(q) @ v`` agree,
   ``multiply(a, b)`` applies ``b`` first, then ``a`` (like ``A @ B`` on column vectors).
 * Euler angles: ``from_euler(angles, "ZXY")`` (intrinsic, the BVH semantics) is
-  ``R = Rz(angles[..., 0]) @ Rx(angles[..., 1]) @ Ry(angles[..., 2])``; ``intrinsic=False`` reverses the
-  product (extrinsic, fixed axes). Angles are radians unless ``degrees=True``.
+  ``R = Rz(angles[..., 0]) @ Rx(angles[..., 1]) @ Ry(angles[..., 2])``; ``intrinsic=False``
+  reverses the product (extrinsic, fixed axes). Angles are radians unless ``degrees=True``.
 * ``q`` and ``-q`` are the same rotation; functions that compare or blend rotations take care of the
   sign (``geodesic_angle``, ``slerp``, ``mean_quaternion``); before averaging, PCA or regression on
-  quaternion coordinates, call ``align_hemisphere`` against a per-joint reference (never ``w >= 0``).
+  quaternion coordinates, call ``align_hemisphere`` against a per-joint reference (never
+  ``w >= 0``).
 
 All functions are vectorised over the leading axes and broadcast like numpy.
 """
@@ -65,7 +66,7 @@ def _check4(q: NDArray[np.float64], name: str = "q") -> None:
 
 
 def _to_scipy(q: NDArray[np.float64]) -> tuple[Rotation, tuple[int, ...]]:
-    """Flat scipy Rotation from ``[..., 4]`` wxyz (reshape keeps us compatible with scipy < 1.15)."""
+    """Flat scipy Rotation from ``[..., 4]`` wxyz (the reshape keeps scipy < 1.15 working)."""
     lead = q.shape[:-1]
     flat = q.reshape(-1, 4)
     return Rotation.from_quat(flat[:, [1, 2, 3, 0]]), lead
@@ -217,15 +218,22 @@ def to_matrix(q: ArrayLike) -> NDArray[np.float64]:
 
 def _check_order(order: str) -> str:
     order = order.upper()
-    if len(order) != 3 or any(c not in _AXES for c in order) or order[0] == order[1] or order[1] == order[2]:
-        raise ValueError(f"Euler order must be 3 of X/Y/Z with no axis twice in a row, got {order!r}")
+    if (
+        len(order) != 3
+        or any(c not in _AXES for c in order)
+        or order[0] == order[1]
+        or order[1] == order[2]
+    ):
+        raise ValueError(
+            f"Euler order must be 3 of X/Y/Z with no axis twice in a row, got {order!r}"
+        )
     return order
 
 
 def from_euler(
     angles: ArrayLike, order: str, intrinsic: bool = True, degrees: bool = False
 ) -> NDArray[np.float64]:
-    """Quaternions from Euler angles; intrinsic ``"ZXY"`` is BVH's ``Zrotation Xrotation Yrotation``.
+    """Quaternions from Euler angles; intrinsic ``"ZXY"`` = BVH's ``Zrotation Xrotation Yrotation``.
 
     Parameters
     ----------
@@ -266,7 +274,7 @@ def _axis_quat(axis: int, angle: NDArray[np.float64]) -> NDArray[np.float64]:
 def to_euler(
     q: ArrayLike, order: str, intrinsic: bool = True, degrees: bool = False
 ) -> NDArray[np.float64]:
-    """Euler angles inverting ``from_euler`` (scipy's algorithm; gimbal lock sets the third angle to 0).
+    """Euler angles inverting ``from_euler`` (scipy's algorithm; gimbal lock sets the third to 0).
 
     Parameters
     ----------
@@ -418,7 +426,9 @@ def exp(rotvec: ArrayLike) -> NDArray[np.float64]:
     angle = np.linalg.norm(r, axis=-1, keepdims=True)
     half = 0.5 * angle
     # sin(angle/2)/angle -> 1/2 - angle²/48 near 0
-    k = np.where(angle > 1e-6, np.sin(half) / np.where(angle > 1e-6, angle, 1.0), 0.5 - angle * angle / 48.0)
+    k = np.where(
+        angle > 1e-6, np.sin(half) / np.where(angle > 1e-6, angle, 1.0), 0.5 - angle * angle / 48.0
+    )
     return np.concatenate([np.cos(half), k * r], axis=-1)
 
 
@@ -442,7 +452,7 @@ def geodesic_angle(q1: ArrayLike, q2: ArrayLike) -> NDArray[np.float64]:
 
 
 def align_hemisphere(q: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
-    """Flip signs so ``⟨q, reference⟩ >= 0``: one hemisphere per joint before averaging/PCA/regression.
+    """Flip signs so ``⟨q, reference⟩ >= 0``: one hemisphere per joint before averaging/PCA.
 
     Use a per-joint rest or mean rotation as reference, not the identity (``w >= 0`` flips joints
     that sit near 180°, e.g. thighs in the shared skeleton).
