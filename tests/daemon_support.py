@@ -24,8 +24,8 @@ _tmp = Path(tempfile.mkdtemp(prefix="wiimocapd-test-models-"))
 def model_path(method: str = "ridge") -> Path:
     """A model trained on one synthesised clip (~2.5 s the first time in a process)."""
     if method not in _models:
-        from wiimocapd.database import build_from_bvh
-        from wiimocapd.model.runtime import train_model
+        from wiimocapd.training.dataset import build_from_bvh
+        from wiimocapd.training.fit import train_model
 
         with structlog.testing.capture_logs():
             db = build_from_bvh([MOCAP / CLIP])

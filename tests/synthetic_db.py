@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from wiimocapd.database import Database
-from wiimocapd.sensors.layout import DEFAULT_LAYOUT
+from wiimocapd.training.dataset import Database
+from wiimocapd.layout import DEFAULT_LAYOUT
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.kinematics import Skeleton
 from wiimocapd.skeleton.jointset import JOINTS_18

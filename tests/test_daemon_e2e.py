@@ -20,7 +20,7 @@ from daemon_support import RECORDING, free_port, model_path, start_daemon, stop
 from wiimocapd.cli import main
 from wiimocapd.model.runtime import frame_availability, load_pose_model
 from wiimocapd.publish.publisher import Subscriber
-from wiimocapd.sensors.sync_take import replay_frames
+from wiimocapd.synthesis.sync_take import replay_frames
 from wiimocapd.transports.recording import read_recording
 
 RATE_HZ = 60.0

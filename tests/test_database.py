@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from fixture_files import MOCAP
-from wiimocapd.database import Database, build_from_bvh, build_from_recordings
+from wiimocapd.training.dataset import Database, build_from_bvh, build_from_recordings
 from wiimocapd.errors import ModelError
-from wiimocapd.sensors.profiles import get_profile
-from wiimocapd.sensors.strike import add_strikes
-from wiimocapd.sensors.synth import synthesize_session
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.synthesis.profiles import get_profile
+from wiimocapd.synthesis.strike import add_strikes
+from wiimocapd.synthesis.synth import synthesize_session
+from wiimocapd.synthesis.takes import load_take
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.bvh import write_bvh
 from wiimocapd.skeleton.jointset import pose_to_motion

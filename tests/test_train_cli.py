@@ -58,7 +58,7 @@ def test_eval_corrupt_model_exits_1_without_traceback(tmp_path):
 
 def test_bundled_model_on_fixture_recordings():
     from wiimocapd.model.runtime import frame_availability
-    from wiimocapd.sensors.sync_take import replay_frames
+    from wiimocapd.synthesis.sync_take import replay_frames
     from wiimocapd.transports.recording import read_recording
 
     m = load_pose_model(DEFAULT)

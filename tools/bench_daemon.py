@@ -162,8 +162,8 @@ def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[floa
     from wiimocapd.commands.evaluate import evaluate_pair, offset_from_comments
     from wiimocapd.model.metrics import angle_errors_deg, lag_ms
     from wiimocapd.model.runtime import load_pose_model
-    from wiimocapd.sensors.sync_take import replay_frames
-    from wiimocapd.sensors.takes import load_take
+    from wiimocapd.synthesis.sync_take import replay_frames
+    from wiimocapd.synthesis.takes import load_take
     from wiimocapd.transports.recording import read_recording
 
     model = load_pose_model(model_path)

@@ -22,11 +22,11 @@ from collections import Counter
 from pathlib import Path
 
 from wiimocapd.capture.health import StreamHealth, stream_health
-from wiimocapd.capture.snapshot import DEFAULT_SENSOR_NAMES
+from wiimocapd.layout import DEFAULT_LAYOUT
 
 ROOT = Path(__file__).resolve().parents[1]
 MIN_FRESH = 0.97
-SENSORS = DEFAULT_SENSOR_NAMES  # capture's order without a config file (--simulate)
+SENSORS = DEFAULT_LAYOUT.names  # capture's order without a config file (--simulate)
 
 
 def run_capture(seconds: float, profile: str, kernel: str

@@ -13,8 +13,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from wiimocapd.database import Database, build_from_bvh  # noqa: E402
-from wiimocapd.model.runtime import PoseModel, train_model  # noqa: E402
+from wiimocapd.training.dataset import Database, build_from_bvh  # noqa: E402
+from wiimocapd.model.runtime import PoseModel  # noqa: E402
+from wiimocapd.training.fit import train_model  # noqa: E402
 
 
 def step_times(model, X: np.ndarray, repeat: int = 1,
@@ -181,7 +182,7 @@ def time_trained(path: Path, recording: Path, passes: int) -> int:
     """The live step and the forward pass of a trained model, frame by frame over the
     recording's frames (replayed through the capture pipeline), ``passes`` times."""
     from wiimocapd.model.runtime import load_pose_model
-    from wiimocapd.sensors.sync_take import replay_frames
+    from wiimocapd.synthesis.sync_take import replay_frames
     from wiimocapd.transports.recording import read_recording
 
     model = load_pose_model(path)
@@ -208,7 +209,7 @@ def model_size(model: PoseModel) -> str:
     if hasattr(est, "rbfs_"):
         n = np.array([len(r.centres_) for r in est.rbfs_ if r is not None])
         return (f"{est.n_clusters} clusters, RBF centres mean {n.mean():.0f} / max {n.max()} "
-                f"(cap {est.params['max_centres']})")
+                f"(cap {est.get_params()['max_centres']})")
     if hasattr(est, "nets_"):
         nets = [*est.nets_, *getattr(est, "limb_nets_", [])]
         return f"{len(nets)} networks, {sum(w.size for n in nets for w in n.Ws):,} weights"

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from wiimocapd.database import build_from_bvh
-from wiimocapd.sensors.profiles import get_profile
-from wiimocapd.sensors.sync_take import replay_frames
-from wiimocapd.sensors.synth import synthesize_session
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.training.dataset import build_from_bvh
+from wiimocapd.synthesis.profiles import get_profile
+from wiimocapd.synthesis.sync_take import replay_frames
+from wiimocapd.synthesis.synth import synthesize_session
+from wiimocapd.synthesis.takes import load_take
 from wiimocapd.transports.recording import parse_recording
 
 

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from wiimocapd.commands._common import progress_printer  # noqa: E402
-from wiimocapd.training import RECIPES, train_recipe, training_database  # noqa: E402
+from wiimocapd.training.recipes import RECIPES, train_recipe, training_database  # noqa: E402
 
 DEMO = "dataset-1_walk_happy_001"
 MODEL_LICENSE = ("CC BY-NC 4.0 (non-commercial): trained on the Bandai-Namco-Research-"

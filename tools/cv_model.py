@@ -21,11 +21,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from wiimocapd.database import Database, build_from_bvh  # noqa: E402
+from wiimocapd.training.dataset import Database, build_from_bvh  # noqa: E402
 from wiimocapd.model import features as F  # noqa: E402
 from wiimocapd.model.metrics import angle_errors_deg, jitter_ratio, lag_ms  # noqa: E402
-from wiimocapd.model.pose_models import LimbHeads  # noqa: E402
-from wiimocapd.model.runtime import PoseModel, load_pose_model, train_model  # noqa: E402
+from wiimocapd.model.methods.limbs import LimbHeads  # noqa: E402
+from wiimocapd.model.runtime import PoseModel, load_pose_model  # noqa: E402
+from wiimocapd.training.fit import train_model  # noqa: E402
 from wiimocapd.model.splits import split_paths  # noqa: E402
 
 
@@ -199,14 +200,13 @@ def smoothed_clips(model: PoseModel, test: Database, **params: object) -> list[n
     """The fold's clips through the model with ``params`` over its own for this call (the
     bank refolded, then restored): offline-smoothed pose vectors, one array per clip."""
     est = model._method
-    saved = dict(est.params)
-    est.params.update(params)
+    saved = est.get_params()
+    est.set_params(**params)
     est._fold()
     try:
         return [model._smooth(v, "offline") for v in clip_raws(model, test)]
     finally:
-        est.params.clear()
-        est.params.update(saved)
+        est.set_params(**saved)
         est._fold()
 
 

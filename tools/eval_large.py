@@ -15,9 +15,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from wiimocapd.commands._common import progress_printer  # noqa: E402
-from wiimocapd.model.runtime import train_model  # noqa: E402
+from wiimocapd.training.fit import train_model  # noqa: E402
 from wiimocapd.model.splits import TEST_STYLES, large_split_paths  # noqa: E402
-from wiimocapd.training import FULL, QUICK, Recipe, train_recipe, training_database  # noqa: E402
+from wiimocapd.training.recipes import FULL, QUICK, Recipe, train_recipe, training_database  # noqa: E402
 
 # (label, model tag, smoothing)
 ROWS = [

@@ -45,12 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="JSON log lines (default: only when stderr is not a terminal)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
-        try:
-            module = importlib.import_module(f"wiimocapd.commands.{module_name}")
-        except ModuleNotFoundError as err:
-            if err.name and err.name.startswith("wiimocapd.commands"):
-                continue  # not built yet in this checkout
-            raise
+        module = importlib.import_module(f"wiimocapd.commands.{module_name}")
         p = sub.add_parser(name, help=help_text, description=module.__doc__)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

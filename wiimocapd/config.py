@@ -19,14 +19,10 @@ from pathlib import Path
 from typing import Any, Final
 
 from wiimocapd.errors import ConfigError
+from wiimocapd.layout import DEFAULT_LAYOUT, SensorLayout, slot_layout
 from wiimocapd.publish.publisher import DEFAULT_ENDPOINT, check_endpoint
 
 DEFAULT_PATH: Final = "/etc/wiimocapd/wiimocapd.toml"
-
-SEGMENTS: Final = (
-    "forearm_l", "upperarm_l", "forearm_r", "upperarm_r", "shin_l", "thigh_l", "shin_r", "thigh_r"
-)  # fmt: skip
-"""Body segments a sensor can sit on; the default slot layout uses them in this order."""
 
 LOG_LEVELS: Final = ("debug", "info", "warning", "error", "critical")
 _BDADDR_RE: Final = re.compile(r"[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}")
@@ -43,11 +39,10 @@ class SlotConfig:
     """Upper-case ``00:1F:32:AA:BB:CC``; None takes the next unassigned remote that connects."""
 
 
-DEFAULT_SLOTS: Final = (
-    SlotConfig(0, "forearm_l", "upperarm_l"),
-    SlotConfig(1, "forearm_r", "upperarm_r"),
-    SlotConfig(2, "shin_l", "thigh_l"),
-    SlotConfig(3, "shin_r", "thigh_r"),
+DEFAULT_SLOTS: Final = tuple(
+    SlotConfig(slot, *(DEFAULT_LAYOUT.sensors[i].name for i in DEFAULT_LAYOUT.slot_sensors(slot)
+                       if i is not None))
+    for slot in DEFAULT_LAYOUT.slots()
 )
 
 
@@ -61,6 +56,11 @@ class ControllersConfig:
     def sensor_names(self) -> tuple[str, ...]:
         """The 8 sensor names in wire order: slot 0 remote, slot 0 nunchuk, slot 1 remote, ..."""
         return tuple(name for s in self.slots for name in (s.remote, s.nunchuk))
+
+    @property
+    def layout(self) -> SensorLayout:
+        """The configured frame: each slot's sensors on the segments named, in wire order."""
+        return slot_layout(self.sensor_names)
 
 
 @dataclass(frozen=True)
@@ -185,10 +185,10 @@ def _opt_path(x: Any) -> tuple[Any, str]:
 
 
 def _segment(x: Any) -> tuple[Any, str]:
-    """One of SEGMENTS."""
-    if x in SEGMENTS:
+    """A segment of the sensor layout (``DEFAULT_LAYOUT``)."""
+    if x in DEFAULT_LAYOUT.names:
         return x, ""
-    return x, f"not a body segment: {x!r} (expected one of {', '.join(SEGMENTS)})"
+    return x, f"not a body segment: {x!r} (expected one of {', '.join(DEFAULT_LAYOUT.names)})"
 
 
 def _address(x: Any) -> tuple[Any, str]:

@@ -44,6 +44,7 @@ from .capture.pipeline import LiveCapture
 from .capture.snapshot import SensorFrame, SnapshotBuffer
 from .config import Config, SlotConfig, SmoothingConfig, load_config
 from .errors import ModelError, WiimocapError
+from .layout import slot_layout
 from .logs import configure_logging
 from .publish import wire
 from .publish.publisher import (
@@ -65,9 +66,9 @@ NOMINAL_REPORT_HZ = 100.0
 STATUS_PERIOD_S = 1.0
 STATS_WINDOW_S = 10.0
 NOTIFY_STATUS_PERIOD_S = 5.0
-#: A connected sensor held this many ticks or more makes the pose ``stale`` (a lost report is
-#: common at 100 Hz reports / 60 Hz ticks; two ticks without a sample is not).
-STALE_FLAG_TICKS = 2
+#: A connected sensor held this many ticks or more sets the pose's wire flag ``stale`` (a lost
+#: report is common at 100 Hz reports / 60 Hz ticks; two ticks without a sample is not).
+HELD_FLAG_TICKS = 2
 
 
 def resolve_model_path(config: Config, cli_model: str | None) -> Path:
@@ -144,7 +145,7 @@ def live_filter(smoothing: SmoothingConfig, rate_hz: float,
 
 def frame_availability(connected: np.ndarray, ticks_since_fresh: np.ndarray) -> np.ndarray:
     """Which sensors the model may use this frame: the model package's rule (connected, and
-    held for at most its ``STALE_TICKS``), so live and offline predictions agree."""
+    held for at most its ``MAX_HELD_TICKS``), so live and offline predictions agree."""
     from .model.runtime import frame_availability as _availability
 
     return _availability(connected, ticks_since_fresh)
@@ -163,8 +164,7 @@ def fit_model(model: Any, path: Path, sensor_names: Sequence[str]) -> FittedMode
     """Check that ``model`` reads exactly the configured sensors; ModelError otherwise."""
     names = tuple(sensor_names)
     wanted = tuple(str(n) for n in model.sensor_names)
-    # frame position 2i is slot i's Wii Remote, 2i+1 its Nunchuk (ControllersConfig.sensor_names)
-    kinds = {n: ("remote" if i % 2 == 0 else "nunchuk") for i, n in enumerate(names)}
+    kinds = dict(zip(names, slot_layout(names).kinds))
     layout = getattr(model, "layout", None)
     model_kinds = {s.name: s.kind for s in layout.sensors} if layout is not None else {}
     wrong_kind = [f"{n} is a {model_kinds[n]} in the model but a {kinds[n]} here"
@@ -283,13 +283,12 @@ def _replay_frames(recording: Recording, config: Config, fast: bool, loop: bool,
 
 def open_source(spec: SourceSpec, config: Config) -> FrameSource:
     """Build the capture pipeline ``spec`` asks for, on the configured sensor order."""
-    names = config.controllers.sensor_names
     if spec.replay is not None:
         recording = read_recording(spec.replay)
         links: list[ControllerLink] = []
         frames = _replay_frames(recording, config, spec.fast, spec.loop, links)
         return FrameSource("replay", links, frames, monotonic=not spec.fast)
-    buffer = SnapshotBuffer(names)
+    buffer = SnapshotBuffer.of_layout(config.controllers.layout)
     clock = MonotonicClock()
     if spec.simulate:
         sims = sources.simulated_controllers(4, clock=clock, profile=spec.profile, seed=spec.seed,
@@ -607,7 +606,7 @@ class Daemon:
             elif f not in self._bad_flags:
                 self._bad_flags.add(f)
                 log.warning("model_flag_dropped", flag=f)
-        held = frame.connected & (frame.ticks_since_fresh >= STALE_FLAG_TICKS)
+        held = frame.connected & (frame.ticks_since_fresh >= HELD_FLAG_TICKS)
         if held.any() and "stale" not in flags:
             flags.append("stale")
         missing = [n for n, ok in zip(self.names, available, strict=True) if not ok]

@@ -26,6 +26,7 @@ from wiimocapd.cli import main
 from wiimocapd.commands.inspect import inspect_recording
 from wiimocapd.controller import AccelSample, Notice, SensorPresence, SessionEvent, Streaming
 from wiimocapd.transports.base import DeviceInfo, TimedReport
+from wiimocapd.transports.link_profiles import LINK_PROFILES
 from wiimocapd.transports.recording import RecordedEvent, Recording, parse_recording, read_recording
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -148,7 +149,7 @@ def test_default_simulator_output_is_still_the_committed_fixture() -> None:
     sources.write_simulated_recording(
         buf, 12.0, profile=profile, seed=2,
         description=(f"tools/make-fixtures: 4 simulated controllers with Nunchuks, "
-                     f"arm_swing_source, {profile} link {sources.LINK_PROFILES[profile]} with "
+                     f"arm_swing_source, {profile} link {LINK_PROFILES[profile]} with "
                      f"spike_rate {spike}, seed 2, 12.0 s"),
         created=datetime(2026, 1, 1, tzinfo=timezone.utc), spike_rate=spike)
     def body(text: str) -> list[str]:  # the committed header comment predates the writer's
@@ -223,7 +224,7 @@ class _Wire:
 
 
 def test_a_link_drives_any_controller_through_its_session_factory() -> None:
-    buffer = SnapshotBuffer(("wrist", "x", "ankle"))
+    buffer = SnapshotBuffer(("wrist", "x", "ankle"), kinds=("remote", "nunchuk", "remote"))
     wire = _Wire()
     link = ControllerLink(5, buffer, sensors={"wrist": 0, "ankle": 2},
                           session_factory=_Fake, transport=wire, session_kwargs={"k": 3})

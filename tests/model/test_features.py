@@ -7,7 +7,7 @@ import pytest
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
-from wiimocapd.model.pose_models import LimbNet
+from wiimocapd.model.methods.limbs import LimbNet
 
 LAGS = (0, 3, 6, 10)
 

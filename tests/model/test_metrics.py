@@ -125,7 +125,7 @@ def test_lag_reads_a_known_delay_of_real_motion(delay_ms):
     """The known-delay check on recorded human motion (the demo clip: a walk, periodic, so
     the correlation peaks again half a cycle on): the poses played ``delay_ms`` late read
     ``delay_ms`` within 1 ms, a 17th of a frame, also between frames (25, 40 ms) and early."""
-    from wiimocapd.sensors.takes import load_take
+    from wiimocapd.synthesis.takes import load_take
 
     gt = load_take(FIXTURES / "demo.gt.bvh").pose.local_rotations
     est = _delayed(gt, delay_ms * 60.0 / 1000.0)
@@ -135,7 +135,7 @@ def test_lag_reads_a_known_delay_of_real_motion(delay_ms):
 def test_lag_of_a_delayed_noisy_estimate_is_the_delay():
     """An estimate is not a copy: 50 ms late with a smooth error of ~9° per joint (the size of
     a model's) and a constant bias, it still reads 50 ms (within 2 ms); at 0 ms it reads 0."""
-    from wiimocapd.sensors.takes import load_take
+    from wiimocapd.synthesis.takes import load_take
 
     gt = load_take(FIXTURES / "demo.gt.bvh").pose.local_rotations
     rng = np.random.default_rng(3)

@@ -8,7 +8,8 @@ import pytest
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
-from wiimocapd.model.pose_models import _MLP, _fixed16, _NetBank, _sensor_augment
+from wiimocapd.layout import DEFAULT_LAYOUT
+from wiimocapd.model.methods.network import MLP, NetBank, fixed16, sensor_augment
 
 
 def _net(rng, sizes):
@@ -19,7 +20,7 @@ def _net(rng, sizes):
 
 def _forward(Ws, bs, X):
     """The network in float64, with the bank's 16-bit fixed-point weights."""
-    Ws = [q * sc[:, None].astype(np.float64) for q, sc in map(_fixed16, Ws)]
+    Ws = [q * sc[:, None].astype(np.float64) for q, sc in map(fixed16, Ws)]
     h = X
     for W, b in zip(Ws[:-1], bs[:-1]):
         h = np.maximum(h @ W + b, 0.0)
@@ -42,7 +43,7 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
         units.append((Ws, bs, cols, src))
         Xu = X if src is None else X[:, src]
         want[:, cols] += _forward(Ws, bs, Xu.astype(np.float64))
-    bank = _NetBank(n_in, np.full(n_out, 0.5), units)
+    bank = NetBank(n_in, np.full(n_out, 0.5), units)
     assert len(bank.stacks) == 2  # the wide ones, the narrow ones
     # only real weights: no zero blocks in the hidden layers
     assert sum(w.size for st in bank.stacks for w in st[4]) == 2 * 16 * 16 + 3 * 8 * 8
@@ -61,7 +62,7 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     # one hidden layer: the whole-row stack has no batched layer at all
     Ws, bs = _net(rng, [n_in, 8, n_out])
     Wl, bl = _net(rng, [4, 8, 2])
-    bank = _NetBank(n_in, np.zeros(n_out), [(Ws, bs, np.arange(n_out), None),
+    bank = NetBank(n_in, np.zeros(n_out), [(Ws, bs, np.arange(n_out), None),
                                            (Wl, bl, np.array([3, 4]), np.arange(4))])
     want = _forward(Ws, bs, X.astype(np.float64))
     want[:, 3:5] += _forward(Wl, bl, X[:, :4].astype(np.float64))
@@ -74,7 +75,7 @@ def test_fixed16_weights_are_within_half_a_step_of_each_row():
     rng = np.random.default_rng(3)
     W = rng.normal(0, 1, (40, 30)) * rng.lognormal(0, 2, (40, 1))  # rows of very different size
     W[5] = 0.0  # a row of zeros stays zeros
-    q, sc = _fixed16(W)
+    q, sc = fixed16(W)
     assert q.dtype == np.int16 and sc.dtype == np.float32 and sc.shape == (40,)
     assert (np.abs(q).max(axis=1)[np.arange(40) != 5] == 32767).all()
     err = np.abs(q * sc[:, None].astype(np.float64) - W)
@@ -82,7 +83,7 @@ def test_fixed16_weights_are_within_half_a_step_of_each_row():
     assert (err <= row_max / 65534 * (1 + 1e-6)).all()
     assert (q[5] == 0).all()
     # rows so small that their float32 scale would be subnormal count as zeros, never wrap
-    q, sc = _fixed16(np.array([[1e-40, -2e-40, 3e-41], [1.0, -1.0, 0.5]]))
+    q, sc = fixed16(np.array([[1e-40, -2e-40, 3e-41], [1.0, -1.0, 0.5]]))
     assert (q[0] == 0).all() and q[1].tolist() == [32767, -32767, 16384]
 
 
@@ -90,13 +91,13 @@ def test_bank_refuses_networks_of_different_depth():
     rng = np.random.default_rng(1)
     a, b = _net(rng, [4, 8, 8, 2]), _net(rng, [4, 8, 2])
     with pytest.raises(ModelError, match="same number of layers"):
-        _NetBank(4, np.zeros(2), [(*a, np.arange(2), None), (*b, np.arange(2), None)])
+        NetBank(4, np.zeros(2), [(*a, np.arange(2), None), (*b, np.arange(2), None)])
     with pytest.raises(ModelError, match="input columns"):
-        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.arange(3))])
+        NetBank(4, np.zeros(2), [(*a, np.arange(2), np.arange(3))])
     with pytest.raises(ModelError, match="outside the row"):
-        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, 4]))])
+        NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, 4]))])
     with pytest.raises(ModelError, match="outside the row"):
-        _NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, -1]))])
+        NetBank(4, np.zeros(2), [(*a, np.arange(2), np.array([0, 1, 2, -1]))])
 
 
 def test_joint_loss_fits_the_conditional_median_not_the_mean():
@@ -108,20 +109,21 @@ def test_joint_loss_fits_the_conditional_median_not_the_mean():
     far = rng.random(n) < 0.3
     Y = np.where(far[:, None], [[2.0, 0, 0, 0]], [[0.0, 0, 0, 0]])
     kw = dict(hidden=(8,), epochs=40, lr=1e-2, batch=100, weight_decay=0.0)
-    mse = _MLP.train(X, Y, rng=np.random.default_rng(3), **kw)(X[:1])[0]
-    med = _MLP.train(X, Y, rng=np.random.default_rng(3), loss="joint", **kw)(X[:1])[0]
+    mse = MLP.train(X, Y, rng=np.random.default_rng(3), **kw)(X[:1])[0]
+    med = MLP.train(X, Y, rng=np.random.default_rng(3), loss="joint", **kw)(X[:1])[0]
     assert abs(mse[0] - 0.6) < 0.1
     assert abs(med[0]) < 0.15
     with pytest.raises(ValueError, match="loss"):
-        _MLP.train(X, Y, rng=rng, loss="l3", **kw)
+        MLP.train(X, Y, rng=rng, loss="l3", **kw)
 
 
 def test_sensor_augment_drops_whole_controllers_with_their_bits():
     s = 4  # two controllers
     col_feature = np.tile(np.arange(3 * s), 2)  # two lags
     col_sensor = col_feature // 3
-    aug = _sensor_augment(col_feature, s, {"p_drop_controller": 0.5, "p_drop_nunchuk": 0.0,
-                                          "noise_sd": 0.0})
+    two = DEFAULT_LAYOUT.subset(DEFAULT_LAYOUT.names[:s])
+    aug = sensor_augment(col_feature, two, {"p_drop_controller": 0.5, "p_drop_nunchuk": 0.0,
+                                            "noise_sd": 0.0})
     xb = np.ones((400, len(col_sensor) + s))
     out = aug(xb, np.random.default_rng(4))
     bits = out[:, -s:]
@@ -150,7 +152,8 @@ def test_session_augmentation_rotates_each_strap_once_per_window():
     raw = rng.normal(0, 1, (lags, 3 * s))
     z = ((raw - mu) / sd).reshape(-1)
     xb = np.tile(np.concatenate([z, np.ones(s)]), (64, 1))
-    aug = _sensor_augment(np.tile(np.arange(3 * s), lags), s,
+    aug = sensor_augment(np.tile(np.arange(3 * s), lags), DEFAULT_LAYOUT.subset(
+                             DEFAULT_LAYOUT.names[:s]),
                           {"p_drop_controller": 0.0, "p_drop_nunchuk": 0.0, "noise_sd": 0.0,
                            "aug_mount_deg": 10.0}, (mu, sd))
     out = aug(xb, np.random.default_rng(7))

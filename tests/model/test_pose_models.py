@@ -7,7 +7,7 @@ import pytest
 
 from wiimocapd.model import features as F
 from wiimocapd.model.metrics import angle_errors_deg
-from wiimocapd.model.runtime import train_model
+from wiimocapd.training.fit import train_model
 from wiimocapd.skeleton import quat
 
 

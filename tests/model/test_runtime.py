@@ -15,8 +15,8 @@ from wiimocapd.model.runtime import (
     StreamStep,
     frame_availability,
     load_pose_model,
-    train_model,
 )
+from wiimocapd.training.fit import train_model
 
 FAST = {
     "limbnet": {"n_nets": 2, "epochs": 3, "hidden": [16]},
@@ -199,10 +199,10 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
     m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=2, hidden=[16],
                     limb_hidden=[8], alpha=0.5, alpha_per_joint=per_joint)
     X = db.sensors_g[db.clip_frames(2)]
-    names = list(m._method.params["joint_names"])
+    names = list(m._method.get_params()["joint_names"])
 
     def refold(**p):
-        m._method.params.update(p)
+        m._method.set_params(**p)
         m._method._fold()
         return m.predict(X, smooth="none")
 
@@ -220,13 +220,13 @@ def test_limbheads_alpha_per_joint_blends_each_joint_on_its_own(db, tmp_path):
     np.testing.assert_allclose(mixed[:, others], half[:, others], atol=tol)
     assert np.abs(limb[:, lo] - glob[:, lo]).max() > 1e-3  # the two really differ
     # an old file: its parameters have no alpha_per_joint, so every limb joint gets alpha
-    m._method.params.update(alpha=0.5, alpha_per_joint=per_joint)
+    m._method.set_params(alpha=0.5, alpha_per_joint=per_joint)
     m._method._fold()
     m.save(tmp_path / "new.npz")
     np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
                                   m.predict(X))
     old = _as_old_file(m, tmp_path, "params", "alpha_per_joint")
-    assert old._method.params["alpha_per_joint"] == {}
+    assert old._method.get_params()["alpha_per_joint"] == {}
     np.testing.assert_allclose(old.predict(X, smooth="none"), half, atol=tol)
     for bad, msg in [({"Hips": 1.0}, "no limb joint"), ({"Hand_L": 1.5}, "within")]:
         with pytest.raises(ModelError, match=msg):
@@ -241,11 +241,11 @@ def test_limbheads_prior_per_joint_pulls_each_joint_towards_the_mean_pose(db, tm
     m = train_model(db.subset([0, 1]), "limbheads", n_nets=1, epochs=2, hidden=[16],
                     limb_hidden=[8], prior_per_joint={})
     X = db.sensors_g[db.clip_frames(2)]
-    names = list(m._method.params["joint_names"])
+    names = list(m._method.get_params()["joint_names"])
     mean = m._method.y_mean_
 
     def raw(per_joint):
-        m._method.params["prior_per_joint"] = per_joint
+        m._method.set_params(prior_per_joint=per_joint)
         m._method._fold()
         return m._raw(*m._check_inputs(X, None))[0]
 
@@ -264,7 +264,7 @@ def test_limbheads_prior_per_joint_pulls_each_joint_towards_the_mean_pose(db, tm
     np.testing.assert_array_equal(load_pose_model(tmp_path / "new.npz").predict(X),
                                   m.predict(X))
     old = _as_old_file(m, tmp_path, "params", "prior_per_joint")
-    assert old._method.params["prior_per_joint"] == {}
+    assert old._method.get_params()["prior_per_joint"] == {}
     np.testing.assert_allclose(old._raw(*old._check_inputs(X, None))[0], base, atol=tol)
     for bad, msg in [({"Elbow": 0.5}, "no joint"), ({"Hips": -0.1}, "within")]:
         with pytest.raises(ModelError, match=msg):

@@ -6,15 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import wiimocapd.database as database
-from wiimocapd.database import ClipCache, build_from_bvh, clip_seed
+import wiimocapd.training.dataset as database
+from wiimocapd.training.dataset import ClipCache, build_from_bvh, clip_seed
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
 from wiimocapd.model.balance import balanced_weights, clip_group
-from wiimocapd.model.pose_models import _MLP
-from wiimocapd.model.runtime import train_model
+from wiimocapd.model.methods.network import MLP
+from wiimocapd.training.fit import train_model
 from wiimocapd.model.splits import TEST, TEST_STYLES, large_split_names
-from wiimocapd.training import FULL, Recipe, training_database
+from wiimocapd.training.recipes import FULL, Recipe, training_database
 
 from synthetic_db import synthetic_db
 
@@ -52,15 +52,15 @@ def test_step_training_draws_rows_by_their_weight():
     Y = np.where(np.arange(400)[:, None] < 200, 1.0, -1.0) * np.ones((1, 2))
     calls = []
     w = np.r_[np.ones(200), np.zeros(200)]  # only the +1 rows are ever drawn
-    net = _MLP.train(X, Y, (16,), epochs=99, lr=1e-2, batch=32, weight_decay=0.0,
+    net = MLP.train(X, Y, (16,), epochs=99, lr=1e-2, batch=32, weight_decay=0.0,
                      rng=rng, steps=300, sample_weight=w,
                      progress=lambda i, n: calls.append((i, n)))
     assert calls[-1] == (10, 10) and len(calls) == 10
     assert np.all(net(X) > 0.5)  # the -1 rows were never seen
-    uniform = _MLP.train(X, Y, (16,), 1, 1e-2, 32, 0.0, np.random.default_rng(0), steps=300)
+    uniform = MLP.train(X, Y, (16,), 1, 1e-2, 32, 0.0, np.random.default_rng(0), steps=300)
     assert np.mean(np.abs(uniform(X[:200]) - 1)) < np.mean(np.abs(net(X[200:]) + 1))
     with pytest.raises(ValueError, match="sample_weight"):
-        _MLP.train(X, Y, (4,), 1, 1e-2, 32, 0.0, rng, steps=5, sample_weight=-w)
+        MLP.train(X, Y, (4,), 1, 1e-2, 32, 0.0, rng, steps=5, sample_weight=-w)
 
 
 @pytest.mark.parametrize("pool", ["point", "mean"])

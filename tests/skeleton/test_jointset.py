@@ -12,13 +12,13 @@ from skeleton_bvh_samples import (
     cmu_motionbuilder_joints,
     random_motion,
 )
+from wiimocapd.layout import DEFAULT_LAYOUT
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.bvh import format_bvh, parse_bvh, read_bvh
 from wiimocapd.skeleton.jointset import (
     BANDAI_MAP,
     JOINTS_18,
     JOINTS_19,
-    SENSOR_SEGMENTS,
     JointMapError,
     Pose,
     detect_joint_map,
@@ -42,7 +42,7 @@ def sign_aligned_close(a: np.ndarray, b: np.ndarray, atol: float) -> None:
 def test_joints_18_layout() -> None:
     assert JOINTS_18.n_joints == 18 and 4 * JOINTS_18.n_joints == 72
     assert JOINTS_18.joints[0] == "Hips" and JOINTS_18.parents[0] == -1
-    assert set(SENSOR_SEGMENTS) <= set(JOINTS_18.joints)
+    assert {s.joint for s in DEFAULT_LAYOUT.sensors} <= set(JOINTS_18.joints)
     assert "Head" not in JOINTS_18.joints and "Head" in JOINTS_19.joints
     assert JOINTS_18.joints[JOINTS_18.parents[JOINTS_18.index("LowerArm_L")]] == "UpperArm_L"
     assert JOINTS_18.joints[JOINTS_18.parents[JOINTS_18.index("UpperLeg_R")]] == "Hips"

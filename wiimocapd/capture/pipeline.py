@@ -34,11 +34,6 @@ class SlotSensors:
     nunchuk: int | None
 
 
-def default_slot_sensors(n_slots: int = 4) -> list[SlotSensors]:
-    """Slot i feeds sensors 2i (Wii Remote) and 2i+1 (Nunchuk), as in DEFAULT_SENSOR_NAMES."""
-    return [SlotSensors(i, 2 * i, 2 * i + 1) for i in range(n_slots)]
-
-
 def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
                  rate_hz: float = DEFAULT_RATE_HZ, t_begin: float = 0.0,
                  t_end: float | None = None, device_clocks: Sequence[Clock | None] | None = None,

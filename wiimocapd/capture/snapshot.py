@@ -14,12 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-#: Canonical sensor order of a frame: Wii Remotes on forearms and shins, Nunchuks on upper arms
-#: and thighs (paper figure 2). Slot ``i`` carries sensors ``2i`` (remote) and ``2i+1`` (Nunchuk).
-DEFAULT_SENSOR_NAMES: tuple[str, ...] = (
-    "forearm_l", "upperarm_l", "forearm_r", "upperarm_r",
-    "shin_l", "thigh_l", "shin_r", "thigh_r",
-)
+from wiimocapd.layout import DEFAULT_LAYOUT, SensorLayout
 
 #: Largest plausible magnitude per axis, in g. The Wii Remote's ADXL330 saturates near +-3.4 g and
 #: the Nunchuk's LIS3L02AL near +-2 g (ANCHORS section 7); a reading beyond these (plus a margin for
@@ -87,19 +82,6 @@ class SpikeStats:
 #: the Nunchuk needs the tighter threshold; real steps this large are kept (see SpikeFilter).
 REMOTE_JUMP_G = 3.0
 NUNCHUK_JUMP_G = 1.5
-REMOTE_SEGMENTS = ("forearm", "shin", "remote")
-NUNCHUK_SEGMENTS = ("upperarm", "thigh", "nunchuk")
-
-
-def sensor_kind(name: str, index: int) -> str:
-    """"remote" or "nunchuk" from a sensor name (forearm/shin vs upper arm/thigh), else by slot
-    position (even = Wii Remote, as in DEFAULT_SENSOR_NAMES)."""
-    low = name.lower()
-    if any(k in low for k in NUNCHUK_SEGMENTS):
-        return "nunchuk"
-    if any(k in low for k in REMOTE_SEGMENTS):
-        return "remote"
-    return "remote" if index % 2 == 0 else "nunchuk"
 
 
 @dataclass
@@ -174,22 +156,22 @@ class SnapshotBuffer:
     Parameters
     ----------
     sensor_names : tuple of str
-        Frame order of the sensors.
+        Frame order of the sensors (default: the sensor layout's).
     kinds : sequence of {"remote", "nunchuk"}, optional
-        Device of each sensor (sets its range and spike threshold); default from the names
-        (:func:`sensor_kind`).
+        Device of each sensor (sets its range and spike threshold); default: the kind the
+        sensor layout gives each name (:meth:`of_layout` takes both from a layout).
     ranges_g, jumps_g : sequence of float, optional
         Override the physical range / spike jump per sensor.
     """
 
-    def __init__(self, sensor_names: tuple[str, ...] = DEFAULT_SENSOR_NAMES,
+    def __init__(self, sensor_names: tuple[str, ...] = DEFAULT_LAYOUT.names,
                  ranges_g: tuple[float, ...] | None = None, *,
                  kinds: tuple[str, ...] | None = None,
                  jumps_g: tuple[float, ...] | None = None) -> None:
         self.sensor_names = tuple(sensor_names)
         n = len(self.sensor_names)
         if kinds is None:
-            kinds = tuple(sensor_kind(name, i) for i, name in enumerate(self.sensor_names))
+            kinds = DEFAULT_LAYOUT.kinds_of(self.sensor_names)
         if len(kinds) != n:
             raise ValueError(f"expected {n} kinds, got {len(kinds)}")
         self.kinds = tuple(kinds)
@@ -205,6 +187,11 @@ class SnapshotBuffer:
         self.spikes = SpikeStats(np.zeros(n, np.int64), np.zeros(n, np.int64))
         self.n_ticks = 0
         self._newest_t: float | None = None  # arrival of the newest sample this period
+
+    @classmethod
+    def of_layout(cls, layout: SensorLayout) -> SnapshotBuffer:
+        """A buffer for the frames of ``layout``: its sensor order and device kinds."""
+        return cls(layout.names, kinds=layout.kinds)
 
     @property
     def n_sensors(self) -> int:

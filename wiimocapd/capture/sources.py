@@ -22,6 +22,7 @@ import structlog
 
 from ..config import Config, SlotConfig, parse_config
 from ..errors import TransportError
+from ..transports.link_profiles import link_profile
 from ..transports.base import Clock, MonotonicClock, TimedReport, Transport, VirtualClock
 from ..transports.recording import Recording, RecordingWriter, read_recording
 from ..transports.replay import replay_transports
@@ -35,23 +36,6 @@ from .snapshot import SensorFrame, SnapshotBuffer
 log = structlog.get_logger("wiimocapd.capture")
 
 ReportHook = Callable[[int, TimedReport], None]
-
-#: Link halves of the error models, as keyword arguments of SimulatedWiimote. "realistic" is the
-#: link half of ``wiimocapd.sensors.profiles`` "realistic" (jitter 2 ms, 2 % loss, a 50 ms stall
-#: every ~5 s, rare spikes); kept here so capture does not depend on the synthesis package.
-#: "harsh" adds a loose Nunchuk plug: 2 % of writes to it refused, half inserted for 0.5 s.
-LINK_PROFILES: dict[str, dict[str, float]] = {
-    "ideal": {},
-    "realistic": {"jitter_s": 0.002, "loss": 0.02, "burst_rate_hz": 0.2, "burst_ms": 50.0,
-                  "spike_rate": 2e-4, "noise_raw": 0.5},
-    "harsh": {"jitter_s": 0.004, "loss": 0.08, "burst_rate_hz": 0.5, "burst_ms": 120.0,
-              "spike_rate": 1e-3, "reply_loss": 0.05, "noise_raw": 1.0,
-              "ext_nack_rate": 0.02, "ext_settle_s": 0.5},
-}
-#: A third-party remote on the realistic link: every input report zero-padded to 22 bytes
-#: (clones and some stacks hand out full-size buffers; PROTOCOL §1.10, §7).
-LINK_PROFILES["clone"] = {**LINK_PROFILES["realistic"], "pad_reports_to": 22}
-
 
 def default_config() -> Config:
     """Built-in defaults without reading /etc (replays and simulations need no system file)."""
@@ -165,7 +149,8 @@ def replay_run(source: str | Path | Recording, *, fast: bool = True,
     """Build the replay pipeline of a recording (see :func:`capture_recording`)."""
     recording = source if isinstance(source, Recording) else read_recording(source)
     cfg = config or default_config()
-    buffer = SnapshotBuffer(resolve_sensor_names(cfg, sensor_names))
+    buffer = (SnapshotBuffer.of_layout(cfg.controllers.layout) if sensor_names is None
+              else SnapshotBuffer(tuple(sensor_names)))
     links = links_for_recording(recording, buffer, config=cfg)
     if not fast and pace is None:
         pace = MonotonicClock()
@@ -224,15 +209,14 @@ def simulated_controllers(n: int = 4, accel_source_factory: Callable[[int], Acce
     and mode changes beside ours; see :mod:`wiimocapd.transports.hid_wiimote`). ``overrides``
     replace single SimulatedWiimote keyword arguments of the profile.
     """
-    if profile not in LINK_PROFILES:
-        raise ValueError(f"unknown link profile {profile!r}; known: {', '.join(LINK_PROFILES)}")
+    link = link_profile(profile)
     if kernel not in (None, *KERNEL_DRIVERS):
         raise ValueError(f"unknown kernel driver {kernel!r}; known: {', '.join(KERNEL_DRIVERS)}")
     factory = accel_source_factory or arm_swing_source
     plugged = [nunchuk] * n if isinstance(nunchuk, bool) else list(nunchuk)
     sims = []
     for i in range(n):
-        kwargs: dict[str, Any] = {**LINK_PROFILES[profile], **overrides}
+        kwargs: dict[str, Any] = {**link, **overrides}
         if kernel not in (None, "none"):
             kwargs["kernel"] = kernel
         sims.append(SimulatedWiimote(factory(i), clock=clock if clock is not None
@@ -267,7 +251,7 @@ def simulated_run(seconds: float | None, *, n: int = 4, config: Config | None = 
     """A virtual-time rig: ``n`` simulators through :func:`run_timeline`, instantly and
     deterministically (``capture --simulate --fast``, fixtures, tests)."""
     cfg = config or default_config()
-    buffer = SnapshotBuffer(cfg.controllers.sensor_names)
+    buffer = SnapshotBuffer.of_layout(cfg.controllers.layout)
     sims = simulated_controllers(n, profile=profile, seed=seed, kernel=kernel, **overrides)
     links = simulated_links(sims, buffer, config=cfg, on_report=on_report)
     frames = run_timeline(links, buffer, rate_hz=cfg.capture.rate_hz, t_end=seconds,

@@ -22,6 +22,7 @@ from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..config import Config, load_config
 from ..errors import WiimocapError
 from ..transports.base import MonotonicClock
+from ..transports.link_profiles import LINK_PROFILE_NAMES
 
 log = structlog.get_logger("wiimocapd.capture")
 
@@ -39,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jsonl", action="store_true", help="one JSON object per frame")
     parser.add_argument("--every-frame", action="store_true",
                         help="a human line per frame instead of ~10 per second")
-    parser.add_argument("--profile", default="realistic", choices=sorted(sources.LINK_PROFILES),
+    parser.add_argument("--profile", default="realistic", choices=LINK_PROFILE_NAMES,
                         help="link profile of --simulate (default: realistic)")
     parser.add_argument("--kernel", default="none", choices=sources.KERNEL_DRIVERS,
                         help="with --simulate: the kernel driver bound to each remote "
@@ -73,7 +74,7 @@ def _frames(args: argparse.Namespace, config: Config
                                     config=config, profile=args.profile,
                                     kernel=_kernel(args))
         return run.frames, run.links, 0.0, None
-    buffer = SnapshotBuffer(config.controllers.sensor_names)
+    buffer = SnapshotBuffer.of_layout(config.controllers.layout)
     clock = MonotonicClock()
     if args.simulate:
         sims = sources.simulated_controllers(4, clock=clock, profile=args.profile,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..sensors.profiles import PROFILES
+from ..synthesis.profiles import PROFILES
 from ._common import progress_printer
 
 
@@ -27,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..database import build_from_bvh, build_from_recordings
+    from ..training.dataset import build_from_bvh, build_from_recordings
 
     report = progress_printer("database")
     if args.hid:

@@ -65,8 +65,8 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     from ..errors import ConfigError
     from ..model.metrics import clip_metrics
     from ..model.runtime import frame_availability
-    from ..sensors.sync_take import replay_frames, sync_recording
-    from ..sensors.takes import load_take
+    from ..synthesis.sync_take import replay_frames, sync_recording
+    from ..synthesis.takes import load_take
     from ..transports.recording import read_recording
 
     take = load_take(bvh)

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bundled import model_or_bundled
     from ..errors import ConfigError
     from ..model.runtime import frame_availability, load_pose_model
-    from ..sensors.sync_take import replay_frames
+    from ..synthesis.sync_take import replay_frames
     from ..skeleton.bvh import write_bvh
     from ..skeleton.jointset import JOINTS_18, JOINTS_19, Pose, pose_to_motion
     from ..skeleton.kinematics import motion_to_clip

@@ -23,6 +23,7 @@ from ..capture.snapshot import SnapshotBuffer
 from ..config import load_config
 from ..errors import WiimocapError
 from ..transports.base import MonotonicClock
+from ..transports.link_profiles import LINK_PROFILE_NAMES
 from ..transports.recording import RecordingWriter
 
 log = structlog.get_logger("wiimocapd.record")
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record four simulated controllers instead of real ones")
     parser.add_argument("--fast", action="store_true",
                         help="with --simulate: run on virtual time, as fast as possible")
-    parser.add_argument("--profile", default="realistic", choices=sorted(sources.LINK_PROFILES),
+    parser.add_argument("--profile", default="realistic", choices=LINK_PROFILE_NAMES,
                         help="link profile of --simulate (default: realistic)")
     parser.add_argument("--kernel", default="none", choices=sources.KERNEL_DRIVERS,
                         help="with --simulate: the kernel driver bound to each remote "
@@ -78,7 +79,7 @@ def _record_live(args: argparse.Namespace, fileobj: TextIO, out_path: Path, what
     config = sources.default_config() if args.simulate and args.config is None \
         else load_config(args.config)
     clock = MonotonicClock()
-    buffer = SnapshotBuffer(config.controllers.sensor_names)
+    buffer = SnapshotBuffer.of_layout(config.controllers.layout)
     t0 = clock.now()
     writer = RecordingWriter(fileobj, t0=t0,
                              description=f"wiimocapd record ({what} controllers)")

@@ -17,6 +17,7 @@ from typing import Any
 
 from ..daemon import SourceSpec, run_daemon
 from ..errors import WiimocapError
+from ..transports.link_profiles import LINK_PROFILE_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true",
                         help="replay as fast as possible instead of as recorded")
     parser.add_argument("--loop", action="store_true", help="replay the recording again and again")
-    parser.add_argument("--profile", default="realistic",
-                        help="link error profile of --simulate: ideal, realistic, harsh, clone")
+    parser.add_argument("--profile", default="realistic", choices=LINK_PROFILE_NAMES,
+                        help="link error profile of --simulate (default: realistic)")
     parser.add_argument("--kernel", default="none", choices=("none", "hid-wiimote"),
                         help="with --simulate: the kernel driver bound to each remote "
                              "(default: none)")

@@ -18,8 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sensors.sync_take import sync_recording
-    from ..sensors.takes import load_take
+    from ..synthesis.sync_take import sync_recording
+    from ..synthesis.takes import load_take
 
     take = load_take(args.bvh)
     result, _ = sync_recording(take, Path(args.hid))

@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ..sensors.profiles import PROFILES, get_profile
+from ..synthesis.profiles import PROFILES, get_profile
 from ._common import progress_printer
 
 
@@ -32,9 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..sensors.strike import add_strikes
-    from ..sensors.synth import synthesize_session
-    from ..sensors.takes import load_take
+    from ..synthesis.strike import add_strikes
+    from ..synthesis.synth import synthesize_session
+    from ..synthesis.takes import load_take
     from ..skeleton.bvh import write_bvh
     from ..skeleton.jointset import pose_to_motion
     from ..skeleton.kinematics import motion_to_clip

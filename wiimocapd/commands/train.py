@@ -15,12 +15,12 @@ import json
 import sys
 import time
 
-from ..sensors.profiles import PROFILES
+from ..synthesis.profiles import PROFILES
 from ._common import progress_printer
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..model.pose_models import DEFAULT_METHOD, METHODS
+    from ..model.methods import DEFAULT_METHOD, METHODS
 
     p.add_argument("--bvh", nargs="+", metavar="CLIP.bvh", help="mocap clips")
     p.add_argument("--hid", nargs="+", metavar="REC.hid",
@@ -35,9 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also train on every clip played F times faster, e.g. 0.8,1.25 "
                         "(tempo augmentation)")
     p.add_argument("--recipe", choices=["quick", "full"],
-                   help="a whole training recipe (wiimocapd/training.py) instead of --mirror "
-                        "and --speeds: 'full' is the bundled model's, for thousands of clips "
-                        "(a `wiimocapd mocap fetch` folder), 'quick' the 60-clip set's")
+                   help="a whole training recipe instead of --mirror and --speeds: 'full' is the "
+                        "bundled model's, for thousands of clips (a `wiimocapd mocap fetch` "
+                        "folder), 'quick' the 60-clip set's")
     p.add_argument("--cache", metavar="DIR",
                    help="keep every synthesised clip here and reuse it in later trainings")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
@@ -87,15 +87,15 @@ def _speeds(text: str | None) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..database import Database, build_from_bvh, build_from_recordings
+    from ..training.dataset import Database, build_from_bvh, build_from_recordings
     from ..errors import ConfigError
-    from ..model.runtime import train_model
+    from ..training.fit import train_model
 
     if not args.database and not args.bvh:
         raise ConfigError("give --bvh clips (optionally with --hid recordings) or --database")
     recipe = None
     if args.recipe:
-        from ..training import RECIPES, training_database
+        from ..training.recipes import RECIPES, training_database
 
         if args.mirror or args.speeds or args.hid or args.database or args.sessions != 1:
             raise ConfigError("--recipe: give the clips with --bvh only (the recipe chooses "

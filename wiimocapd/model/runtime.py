@@ -1,7 +1,7 @@
-"""The pose model the daemon and the commands use: train, save/load, batch predict, stream.
+"""The pose model the daemon and the commands use: load/save, batch predict, stream.
 
 A :class:`PoseModel` bundles the sensor standardisation, one method of
-:mod:`wiimocapd.model.pose_models`, the per-joint reference rotations and the smoothing. Files
+:mod:`wiimocapd.model.methods`, the per-joint reference rotations and the smoothing. Files
 are one ``.npz`` of numeric arrays plus a JSON header (format ``wiimocapd.pose_model``), read with
 ``allow_pickle=False``; anything wrong raises :class:`~wiimocapd.errors.ModelError` naming the file.
 
@@ -25,41 +25,37 @@ recording equals ``predict(..., smooth="causal")`` over the same frames, up to f
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
-from wiimocapd.model.balance import balanced_weights
 from wiimocapd.model.io import load_model, save_model
-from wiimocapd.model.pose_models import DEFAULT_METHOD, METHODS, PoseMethod
+from wiimocapd.model.methods import METHODS, PoseMethod
 from wiimocapd.model.smoothing import CausalLowPass, ZeroPhaseLowPass
-from wiimocapd.sensors.layout import SensorLayout
+from wiimocapd.layout import SensorLayout
 from wiimocapd.skeleton.kinematics import Skeleton
 
-if TYPE_CHECKING:
-    from wiimocapd.database import Database
-
-__all__ = ["DEFAULT_METHOD", "MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep",
-           "StreamingEstimator", "frame_availability", "load_pose_model", "train_model"]
+__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep", "StreamingEstimator",
+           "frame_availability", "load_pose_model"]
 
 MODEL_FORMAT = "wiimocapd.pose_model"
 MODEL_VERSION = 1
-#: A sensor held for longer than this many 60 Hz ticks (0.25 s) counts as unavailable.
-STALE_TICKS = 15
-Progress = Callable[[int, int, str], None]
+#: A sensor whose value has been held (repeated, no fresh sample) for more than this many 60 Hz
+#: ticks (0.25 s) counts as unavailable to the model.
+MAX_HELD_TICKS = 15
 
 
 def frame_availability(connected: NDArray[np.bool_], ticks_since_fresh: NDArray[np.integer],
-                       stale_ticks: int = STALE_TICKS) -> NDArray[np.bool_]:
+                       max_held_ticks: int = MAX_HELD_TICKS) -> NDArray[np.bool_]:
     """Availability of each sensor from a ``SensorFrame``'s ``connected`` and
-    ``ticks_since_fresh`` (arrays of any matching shape): connected and fresh within
-    ``stale_ticks`` ticks. Short holds (a lost report or two) keep the sensor available."""
-    return np.asarray(connected, dtype=bool) & (np.asarray(ticks_since_fresh) <= stale_ticks)
+    ``ticks_since_fresh`` (arrays of any matching shape): connected and held for at most
+    ``max_held_ticks`` ticks. Short holds (a lost report or two) keep the sensor available."""
+    return np.asarray(connected, dtype=bool) & (np.asarray(ticks_since_fresh) <= max_held_ticks)
 
 
 @dataclass(frozen=True)
@@ -145,7 +141,7 @@ class PoseModel:
         """Standardised windows (n, n_lags, 3 * n_used); unavailable sensors at 0."""
         Z = F.standardise(np.nan_to_num(Xa[:, self._cols]), self.x_mean, self.x_std,
                           np.repeat(au, 3, axis=1))
-        return F.windows(Z, self.lags, None, self._method.lag_pool)
+        return F.windows(Z, self.lags, None, self._method.window_pool)
 
     def _raw(self, Xa: NDArray[np.float64], av: NDArray[np.bool_]
              ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
@@ -233,7 +229,7 @@ class PoseModel:
         arrays = {f"m.{k}": v for k, v in self._method.to_arrays().items()}
         arrays.update(reference=self.reference, x_mean=self.x_mean, x_std=self.x_std)
         hdr = dict(self.header)
-        hdr["params"] = self._method.params
+        hdr["params"] = self._method.get_params()
         save_model(path, arrays, hdr)
 
 
@@ -251,7 +247,7 @@ class StreamingEstimator:
         L = self._lag_max + 1
         # ring rows of the window for each write position (oldest lag last); with pooled lags
         # every past frame (lag 0 … max) and the weights that combine them
-        self._pool = F.lag_weights(model.lags, model._method.lag_pool)
+        self._pool = F.lag_weights(model.lags, model._method.window_pool)
         rows = self._lags if self._pool is None else np.arange(L)
         self._window_rows = (np.arange(L)[:, None] - rows[None, :]) % L
         self.reset()
@@ -313,110 +309,7 @@ class StreamingEstimator:
         return StreamStep(q, c, blend, flags)
 
 
-# -- train / load ---------------------------------------------------------------------------------
-
-
-def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, ...],
-              cutoff_hz: float, causal_cutoff_hz: float, order: int, seed: int
-              ) -> dict[str, Any]:
-    sk = db.skeleton
-    return {
-        "format": MODEL_FORMAT,
-        "version": MODEL_VERSION,
-        "method": method,
-        "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
-                     "offsets_m": np.asarray(sk.offsets).tolist(),
-                     "rest_rotations": np.asarray(sk.rest_rotations).tolist(),
-                     "end_sites_m": [None if e is None else np.asarray(e).tolist()
-                                     for e in sk.end_sites]},
-        "root_tilt_only": True,
-        "up": list(F.UP),
-        "quat_order": "wxyz",
-        "rate_hz": float(db.rate_hz),
-        "layout": db.layout.to_json(),
-        "sensor_names": list(db.layout.names),
-        "used_sensors": list(used),
-        "profile": db.profile,
-        "database_seed": int(db.seed),
-        "seed": int(seed),
-        "training_clips": [{"name": c.get("name"), "sha256": c.get("sha256"),
-                            "frames": c.get("frames")} for c in db.clips],
-        "lags": list(lags),
-        "smoothing": {"kind": "butterworth", "cutoff_hz": cutoff_hz,
-                      "causal_cutoff_hz": causal_cutoff_hz, "order": order},
-        "trained_at_unix": None,
-    }
-
-
-def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] | None = None,
-                seed: int = 0, progress: Progress | None = None, **params: Any) -> PoseModel:
-    """Fit ``method`` on a database (all its frames) and return the model.
-
-    ``sensors`` restricts the model to some of the layout's sensors (default all). ``params``
-    go to the method, except ``cutoff_hz`` / ``causal_cutoff_hz`` / ``filter_order`` (smoothing;
-    defaults per method; the causal cutoff defaults to the method's own live default, or to
-    ``cutoff_hz`` for methods without one).
-    """
-    if method not in METHODS:
-        raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    cls = METHODS[method]
-    used = list(db.layout.names) if not sensors else [s for s in db.layout.names if s in sensors]
-    if sensors:
-        unknown = set(sensors) - set(db.layout.names)
-        if unknown:
-            raise ModelError(f"unknown sensors {sorted(unknown)}; known: "
-                             f"{', '.join(db.layout.names)}")
-    params = dict(params)
-    balance = str(params.pop("balance", "none"))
-    stride = params.pop("frame_stride", 1)
-    if not isinstance(stride, int) or isinstance(stride, bool) or not 1 <= stride <= 100:
-        raise ModelError(f"frame_stride: expected a whole number from 1 to 100, got {stride!r}")
-    cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
-    causal = params.pop("causal_cutoff_hz", cls.default_causal_cutoff_hz)
-    causal = cutoff if causal is None else float(causal)
-    order = int(params.pop("filter_order", 2))
-    for name, hz in (("cutoff_hz", cutoff), ("causal_cutoff_hz", causal)):
-        if not 0.0 <= hz < db.rate_hz / 2:
-            raise ModelError(f"{name}: expected 0 (none) or a cutoff below "
-                             f"{db.rate_hz / 2:g} Hz (Nyquist), got {hz:g}")
-    if "sensor_names" in cls.defaults():  # methods that need to know what they are given
-        params.setdefault("sensor_names", list(used))
-        params.setdefault("joint_names", list(db.skeleton.names))
-    est = cls(**params)
-    cols = db.layout.feature_columns(tuple(used))
-    X = np.asarray(db.sensors_g, dtype=np.float64)[:, cols]
-    clip = np.asarray(db.clip, dtype=np.int64)
-    # every stride-th frame: at 60 Hz from 30 fps mocap neighbours are near-duplicates, and a
-    # large database's windows would not fit in memory otherwise
-    rows = np.arange(0, len(clip), stride, dtype=np.int64)
-    Q = F.tilt_only(db.quats[rows])
-    ref = F.reference_rotations(Q)
-    Y = F.encode_poses(Q, ref)
-    mu, sd = F.fit_scaler(X[rows])
-    Z = F.standardise(X, mu, sd)
-    del X
-    W = F.windows(Z, est.lags, F.sequence_starts(clip), est.lag_pool,
-                  rows=None if stride == 1 else rows)
-    del Z
-    try:
-        weights = balanced_weights(clip[rows], [str(c.get("name", i))
-                                                for i, c in enumerate(db.clips)], balance)
-    except ValueError as err:
-        raise ModelError(str(err)) from None
-    if weights is not None and not getattr(cls, "takes_sample_weight", False):
-        raise ModelError(f"balance: method {method!r} cannot weight its training frames")
-    rng = np.random.default_rng(seed)
-    est.input_scaler = (mu, sd)
-    if weights is None:
-        est.fit(W, Y, clip[rows], rng, progress)
-    else:
-        est.fit(W, Y, clip[rows], rng, progress, sample_weight=weights)
-    hdr = _hdr_base(db, method, used, est.lags, cutoff, causal, order, seed)
-    hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
-    hdr["params"] = est.params
-    hdr["training"] = {"balance": balance, "frame_stride": stride,
-                       "frames": int(len(rows)), "clips": len(db.clips)}
-    return PoseModel(est, hdr, ref, mu, sd)
+# -- load ------------------------------------------------------------------------------------------
 
 
 def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
@@ -462,7 +355,7 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
             raise bad("header: expected a 'params' object")
         marr = {k[2:]: v for k, v in arrays.items() if k.startswith("m.")}
         est = METHODS[method].from_arrays(marr, params, len(used))
-        if tuple(header["lags"]) != tuple(est.lags):
+        if tuple(header["lags"]) != est.window_lags:
             raise bad("lags in the header disagree with the method")
         model = PoseModel(est, header, ref, mu, sd)
         for key in ("cutoff_hz", "causal_cutoff_hz"):

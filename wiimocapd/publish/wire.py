@@ -22,6 +22,7 @@ from typing import Any, Final
 import msgpack
 
 from wiimocapd.errors import WireError
+from wiimocapd.layout import DEFAULT_LAYOUT
 
 WIRE_VERSION: Final = 1
 """Bumped only for changes an old client would misread; adding keys or topics does not bump it."""
@@ -32,7 +33,7 @@ TOPIC_STATUS: Final = "status"
 TOPIC_SKELETON: Final = "skeleton"
 TOPICS: Final = (TOPIC_POSE, TOPIC_SENSORS, TOPIC_STATUS, TOPIC_SKELETON)
 
-N_SENSORS: Final = 8
+N_SENSORS: Final = len(DEFAULT_LAYOUT)
 """Four remotes plus four Nunchuks; per-sensor lists are always this long, in config slot order."""
 
 MAX_BODY_BYTES: Final = 1 << 20

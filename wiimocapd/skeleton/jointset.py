@@ -41,7 +41,6 @@ __all__ = [
     "JointSet",
     "JOINTS_18",
     "JOINTS_19",
-    "SENSOR_SEGMENTS",
     "JointMap",
     "CONVENTIONS",
     "make_joint_map",
@@ -128,18 +127,6 @@ _TREE_19: list[tuple[str, str | None]] = [
 
 JOINTS_19 = _jointset("joints19", _TREE_19)
 JOINTS_18 = _jointset("joints18", [jp for jp in _TREE_19 if jp[0] != "Head"])
-
-SENSOR_SEGMENTS: tuple[str, ...] = (
-    "UpperArm_L",
-    "UpperArm_R",
-    "LowerArm_L",
-    "LowerArm_R",
-    "UpperLeg_L",
-    "UpperLeg_R",
-    "LowerLeg_L",
-    "LowerLeg_R",
-)
-"""The 8 instrumented segments (Wiimote + Nunchuk per limb pair)."""
 
 
 @dataclass(frozen=True)

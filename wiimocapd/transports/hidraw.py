@@ -35,13 +35,13 @@ DeviceMatcher = Callable[[DeviceInfo], bool]
 def load_backend() -> ModuleType:
     """Import the Bluetooth-capable hidapi backend, or raise TransportError with a hint."""
     try:
-        import hidraw  # type: ignore[import-not-found]
+        import hidraw
 
         return hidraw
     except ImportError:
         pass
     try:
-        import hid  # type: ignore[import-not-found]
+        import hid
     except ImportError as err:
         raise TransportError("hidapi is not installed: pip install hidapi") from err
     log.warning("hidraw_backend_missing",

@@ -21,9 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .database import Database, build_from_bvh
-from .model.balance import clip_group
-from .model.runtime import PoseModel, train_model
+from .dataset import Database, build_from_bvh
+from ..model.balance import clip_group
+from ..model.runtime import PoseModel
+from .fit import train_model
 
 Progress = Callable[[int, int, str], None]
 

@@ -1,4 +1,10 @@
-"""Where the eight accelerometers sit on the body, and how each is mounted.
+"""Where the eight accelerometers sit on the body, and how each is mounted: the one sensor layout.
+
+Everything that needs to know which sensor is which reads it here: the frame order and the
+device kind of each sensor (capture, wire, config), the controller slot a sensor hangs off
+(training's controller dropout), the limbs (the per-limb networks), the placement on the body
+(synthesis). Frame position ``2i`` is slot ``i``'s Wii Remote, ``2i + 1`` its Nunchuk
+(:func:`slot_layout`).
 
 A :class:`SensorSpec` puts one device on one bone (from ``joint`` towards ``child``) at a fraction
 along it, turned by a mounting rotation. Device axes (Wii Remote and Nunchuk alike, as used by this
@@ -10,12 +16,15 @@ bone towards the child joint and +Z faces away from the body ("face" direction).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Final
 
-import numpy as np
-from numpy.typing import NDArray
+from . import errors
 
-from .. import errors
+if TYPE_CHECKING:  # numpy only where arrays are made: the wire format reads this module too
+    import numpy as np
+    from numpy.typing import NDArray
 
 
 @dataclass(frozen=True)
@@ -62,8 +71,17 @@ class SensorLayout:
     def names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.sensors)
 
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """The device of each sensor, ``"remote"`` or ``"nunchuk"``, in frame order."""
+        return tuple(s.kind for s in self.sensors)
+
     def __len__(self) -> int:
         return len(self.sensors)
+
+    def kinds_of(self, names: Sequence[str]) -> tuple[str, ...]:
+        """The device of each named sensor (ConfigError for a name the layout lacks)."""
+        return tuple(self.sensors[self.index(n)].kind for n in names)
 
     def index(self, name: str) -> int:
         """Frame position of a sensor by name."""
@@ -94,6 +112,8 @@ class SensorLayout:
 
     def feature_columns(self, names: tuple[str, ...] | None = None) -> NDArray[np.int64]:
         """Column indices into a 3-per-sensor feature vector for ``names`` (default: all)."""
+        import numpy as np
+
         idx = [self.index(n) for n in (names or self.names)]
         return np.array([3 * i + k for i in idx for k in range(3)], dtype=np.int64)
 
@@ -103,8 +123,10 @@ class SensorLayout:
     @classmethod
     def from_json(cls, data: dict[str, object]) -> SensorLayout:
         try:
-            sensors = tuple(SensorSpec(**{**s, "face": tuple(s["face"])})  # type: ignore[arg-type]
-                            for s in data["sensors"])  # type: ignore[attr-defined]
+            raw = data["sensors"]
+            if not isinstance(raw, list):
+                raise TypeError("'sensors' is not a list")
+            sensors = tuple(SensorSpec(**{**s, "face": tuple(s["face"])}) for s in raw)
             return cls(str(data["name"]), sensors)
         except (KeyError, TypeError) as err:
             raise errors.ModelError(f"bad sensor layout: {err}") from err
@@ -124,6 +146,18 @@ def _limb(side: str, slot: int, upper: str, lower: str, end: str, remote_name: s
     )
 
 
+SLOT_KINDS: Final = ("remote", "nunchuk")
+"""A controller slot's two sensors in frame order: its Wii Remote, then its Nunchuk."""
+
+
+@dataclass(frozen=True)
+class Limb:
+    """One limb's two sensors (Wii Remote, Nunchuk) and the joints they explain."""
+
+    sensors: tuple[str, str]
+    joints: tuple[str, ...]
+
+
 #: The paper's layout (figure 2): a Wii Remote on each forearm and shin, its Nunchuk on the cable
 #: on the upper arm or thigh. ``face`` is in each bone's local frame of the shipped mocap skeleton
 #: (bones along local X, Maya style; see :func:`tpose_layout` for skeletons whose rest pose is a
@@ -136,6 +170,34 @@ DEFAULT_LAYOUT = SensorLayout("xie2008-8", (
     *_limb("l", 2, "UpperLeg", "LowerLeg", "Foot", "shin_l", "thigh_l", (0.0, 0.0, 1.0)),
     *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, -1.0)),
 ))
+
+
+#: The limbs of :data:`DEFAULT_LAYOUT`, one per controller slot: an arm's sensors explain its
+#: shoulder, upper arm, forearm and hand; a leg's its thigh, shin and foot (the hips are shared).
+DEFAULT_LIMBS: Final = tuple(
+    Limb((DEFAULT_LAYOUT.sensors[r].name, DEFAULT_LAYOUT.sensors[n].name), joints)
+    for (r, n), joints in (
+        (DEFAULT_LAYOUT.slot_sensors(0), ("Shoulder_L", "UpperArm_L", "LowerArm_L", "Hand_L")),
+        (DEFAULT_LAYOUT.slot_sensors(1), ("Shoulder_R", "UpperArm_R", "LowerArm_R", "Hand_R")),
+        (DEFAULT_LAYOUT.slot_sensors(2), ("UpperLeg_L", "LowerLeg_L", "Foot_L")),
+        (DEFAULT_LAYOUT.slot_sensors(3), ("UpperLeg_R", "LowerLeg_R", "Foot_R")),
+    )
+    if r is not None and n is not None
+)
+
+
+def slot_layout(names: Sequence[str], base: SensorLayout = DEFAULT_LAYOUT) -> SensorLayout:
+    """The layout of a frame in controller-slot order: ``names[2i]`` is slot ``i``'s Wii
+    Remote, ``names[2i + 1]`` its Nunchuk, each placed where ``base`` puts that segment.
+
+    The device kind comes from the slot position, not from the segment: a Wii Remote strapped
+    to a thigh is still a Wii Remote (its range, its spike threshold).
+    """
+    out = []
+    for i, name in enumerate(names):
+        spec = base.sensors[base.index(name)]
+        out.append(SensorSpec(**{**asdict(spec), "kind": SLOT_KINDS[i % 2], "slot": i // 2}))
+    return SensorLayout(base.name, tuple(out))
 
 
 def tpose_layout(layout: SensorLayout, rest_global_rotations: NDArray[np.float64],

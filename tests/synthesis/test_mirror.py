@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from wiimocapd.sensors.mirror import mirror_partner, mirror_positions_check, mirror_take
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.synthesis.mirror import mirror_partner, mirror_positions_check, mirror_take
+from wiimocapd.synthesis.takes import load_take
 
 
 def test_mirrored_take_reproduces_the_reflected_positions(mocap_dir):

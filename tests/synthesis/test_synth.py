@@ -5,11 +5,11 @@ import io
 import numpy as np
 import pytest
 
-from wiimocapd.sensors.profiles import get_profile
-from wiimocapd.sensors.strike import add_strikes
-from wiimocapd.sensors.sync_take import replay_frames
-from wiimocapd.sensors.synth import frames_for_take, synthesize_session
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.synthesis.profiles import get_profile
+from wiimocapd.synthesis.strike import add_strikes
+from wiimocapd.synthesis.sync_take import replay_frames
+from wiimocapd.synthesis.synth import frames_for_take, synthesize_session
+from wiimocapd.synthesis.takes import load_take
 from wiimocapd.skeleton.jointset import Pose
 from wiimocapd.transports.recording import parse_recording
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, Slerp
 
-from .layout import SensorLayout
+from ..layout import SensorLayout
 
 STANDARD_GRAVITY = 9.80665  # m/s^2 (CGPM 1901)
 

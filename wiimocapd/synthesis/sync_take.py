@@ -1,4 +1,4 @@
-"""Synchronise one real recording with its mocap take (the I/O half of ``sensors.sync``)."""
+"""Synchronise one real recording with its mocap take (the I/O half of ``synthesis.sync``)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..errors import SyncError
 from ..transports.recording import Recording, read_recording
 from ..transports.replay import replay_transports
-from .layout import DEFAULT_LAYOUT, SensorLayout
+from ..layout import DEFAULT_LAYOUT, SensorLayout
 from .physics import sensor_track
 from .sync import SyncResult, estimate_sync
 from .takes import Take
@@ -24,7 +24,7 @@ RATE_HZ = 60.0
 def replay_frames(recording: Recording, layout: SensorLayout = DEFAULT_LAYOUT
                   ) -> list[SensorFrame]:
     """All 60 Hz frames of a recording, replayed as fast as possible (device index = slot)."""
-    buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
+    buffer = SnapshotBuffer.of_layout(layout)
     links = []
     for slot, tr in enumerate(replay_transports(recording)):
         r_idx, n_idx = layout.slot_sensors(slot)

@@ -23,7 +23,7 @@ from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..transports.base import TimedReport, VirtualClock
 from ..transports.recording import RecordingWriter
 from ..transports.simulated import SimulatedWiimote
-from .layout import DEFAULT_LAYOUT, SensorLayout
+from ..layout import DEFAULT_LAYOUT, SensorLayout
 from .physics import SensorTrack, sensor_track
 from .profiles import ErrorProfile, SensorErrors, corrupt, draw_sensor_errors
 from .takes import Take
@@ -114,7 +114,7 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
     true_track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout)
     f_true = true_track.specific_force_g(take.times)
     sources = _accel_sources(f_grid, t0_grid, layout, profile, errs, rng, offset_s)
-    buffer = SnapshotBuffer(layout.names, kinds=tuple(s.kind for s in layout.sensors))
+    buffer = SnapshotBuffer.of_layout(layout)
     writer = (RecordingWriter(out, t0=0.0, created=False,
                                description=f"synthesised from {take.name}")
               if out else None)
@@ -134,9 +134,7 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
         r_idx, n_idx = layout.slot_sensors(slot)
         sim = SimulatedWiimote(
             sources[k], clock=clock, index=slot, nunchuk=n_idx is not None,
-            rate_hz=profile.rate_hz, jitter_s=profile.jitter_s, loss=profile.loss,
-            burst_rate_hz=profile.burst_rate_hz, burst_ms=profile.burst_stall_s * 1000.0,
-            spike_rate=profile.spike_rate, random_state=int(rng.integers(1 << 31)))
+            random_state=int(rng.integers(1 << 31)), **profile.simulator_kwargs())
         if writer is not None:
             writer.add_device(sim.info)
         links.append(wiimote_link(slot, buffer, r_idx, n_idx, transport=sim,

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from wiimocapd.errors import SyncError
-from wiimocapd.sensors.layout import DEFAULT_LAYOUT
-from wiimocapd.sensors.physics import sensor_track
-from wiimocapd.sensors.profiles import get_profile
-from wiimocapd.sensors.strike import add_strikes
-from wiimocapd.sensors.sync import estimate_sync
-from wiimocapd.sensors.sync_take import replay_frames
-from wiimocapd.sensors.synth import synthesize_session
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.layout import DEFAULT_LAYOUT
+from wiimocapd.synthesis.physics import sensor_track
+from wiimocapd.synthesis.profiles import get_profile
+from wiimocapd.synthesis.strike import add_strikes
+from wiimocapd.synthesis.sync import estimate_sync
+from wiimocapd.synthesis.sync_take import replay_frames
+from wiimocapd.synthesis.synth import synthesize_session
+from wiimocapd.synthesis.takes import load_take
 from wiimocapd.transports.recording import parse_recording
 
 CLIPS = [

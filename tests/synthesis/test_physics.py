@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from wiimocapd.sensors.layout import SensorLayout, SensorSpec
-from wiimocapd.sensors.physics import STANDARD_GRAVITY, mounting_rotations, sensor_track
+from wiimocapd.layout import SensorLayout, SensorSpec
+from wiimocapd.synthesis.physics import STANDARD_GRAVITY, mounting_rotations, sensor_track
 
 NAMES = ["A", "B"]
 OFFSETS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])  # bone A->B along +X, 1 unit

@@ -17,14 +17,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ModelError
-from .model.io import load_model, save_model
-from .sensors.layout import DEFAULT_LAYOUT, SensorLayout
-from .sensors.profiles import ErrorProfile, get_profile
-from .sensors.synth import frames_for_take, synthesize_session
-from .sensors.takes import Take, load_take
-from .skeleton.jointset import JOINTS_18, Pose
-from .skeleton.kinematics import Skeleton
+from ..errors import ModelError
+from ..model.io import load_model, save_model
+from ..layout import DEFAULT_LAYOUT, SensorLayout
+from ..synthesis.profiles import ErrorProfile, get_profile
+from ..synthesis.synth import frames_for_take, synthesize_session
+from ..synthesis.takes import Take, load_take
+from ..skeleton.jointset import JOINTS_18, Pose
+from ..skeleton.kinematics import Skeleton
 
 DATABASE_FORMAT = "wiimocapd.database"
 RATE_HZ = 60.0
@@ -186,7 +186,7 @@ def _clip_pairs(path: str, profile: str, seed: int, layout: SensorLayout, mirror
         take = take.with_pose(Pose(pose.jointset, pose.local_rotations, pose.root_position,
                                    1.0 / RATE_HZ), f"@{speed:g}x")
     if mirror:
-        from .sensors.mirror import mirror_take
+        from ..synthesis.mirror import mirror_take
 
         take = mirror_take(take)
     cs = clip_seed(seed, take.sha256, mirror, speed)
@@ -259,7 +259,7 @@ def _cached_clip(args: tuple[Any, ...]) -> tuple[tuple[Any, ...], dict[str, Any]
     path, profile, seed, layout, mirror, speed, folder = args
     if folder is None:
         return _clip_pairs(path, profile, seed, layout, mirror, speed)
-    from .sensors.takes import file_sha256
+    from ..synthesis.takes import file_sha256
 
     cache = ClipCache(folder)
     key = cache.key(file_sha256(path), profile, seed, layout, mirror, speed)
@@ -277,7 +277,7 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
                    jobs: int = 1) -> Database:
     """Build a database from mocap clips with sensors synthesised by the simulated controllers.
 
-    With ``mirror`` every clip is reflected left-right first (``sensors.mirror``): the same
+    With ``mirror`` every clip is reflected left-right first (``synthesis.mirror``): the same
     motions performed with the other hand and foot, for augmentation. ``speed`` plays every
     clip that many times faster (resampled, so a 0.8 is the same motion performed more slowly;
     the synthesised accelerations change accordingly), for tempo augmentation.
@@ -335,7 +335,7 @@ def build_from_recordings(bvh_paths: Sequence[str | os.PathLike[str]],
                           layout: SensorLayout = DEFAULT_LAYOUT,
                           progress: Progress | None = None) -> Database:
     """Build a database from real recordings, each aligned to its mocap take by the strikes."""
-    from .sensors.sync_take import sync_recording
+    from ..synthesis.sync_take import sync_recording
 
     if len(bvh_paths) != len(hid_paths):
         raise ModelError(f"expected as many recordings as BVH clips, got {len(hid_paths)} "
@@ -364,7 +364,7 @@ def build_from_recordings(bvh_paths: Sequence[str | os.PathLike[str]],
         ti, ri = ti[seen], ri[seen]
         parts.append((accel[ri], fresh[ri], take.pose.local_rotations[ti],
                       take.pose.root_position[ti], np.full(len(ti), i, np.int32)))
-        from .sensors.takes import file_sha256
+        from ..synthesis.takes import file_sha256
 
         clips.append({"name": take.name, "source": str(bvh), "sha256": take.sha256,
                       "recording": str(hid), "recording_sha256": file_sha256(hid),

@@ -1,15 +1,15 @@
 """Named, seeded error models for virtual sensors (every number's source is in docs/sensors.md).
 
 A profile has two halves. The *sensor* half (range, bias, gain, noise, mounting error) turns true
-specific force into what the accelerometer chip outputs, in g; it is applied by
-:class:`NoisyAccelSource`. The *link* half (report rate, jitter, loss, bursts, spikes) belongs to
-the Bluetooth side and is handed to the simulated Wii Remote, which also quantises through its
-own calibration to 10-bit counts exactly as the hardware does.
+specific force into what the accelerometer chip outputs, in g (:func:`corrupt`). The *link* half
+(report rate, jitter, loss, bursts, spikes) belongs to the Bluetooth side: it is the link profile
+of the same name in :mod:`wiimocapd.transports.link_profiles`, handed to the simulated Wii Remote,
+which also quantises through its own calibration to 10-bit counts exactly as the hardware does.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
+from ..transports.link_profiles import link_profile
 
 
 @dataclass(frozen=True)
@@ -35,9 +36,9 @@ class ErrorProfile:
         White noise per sample (chip noise plus strap vibration).
     mount_error_deg : float
         Standard deviation of the strap misalignment, a random rotation per sensor per session.
-    rate_hz, jitter_s, loss, burst_rate_hz, burst_stall_s, spike_rate
-        Bluetooth link: report rate, arrival jitter (s.d.), report loss probability, stalls
-        per second, stall length, and rate of corrupted accelerometer bytes per report.
+    link : str
+        The link profile (``transports.link_profiles``): report rate, arrival jitter, report
+        loss, stalls, corrupted accelerometer bytes, bring-up impairments.
     """
 
     name: str
@@ -47,15 +48,45 @@ class ErrorProfile:
     gain_sd: float = 0.0
     noise_sd_g: float = 0.0
     mount_error_deg: float = 0.0
-    rate_hz: float = 100.0
-    jitter_s: float = 0.0
-    loss: float = 0.0
-    burst_rate_hz: float = 0.0
-    burst_stall_s: float = 0.0
-    spike_rate: float = 0.0
+    link: str = "clean"
+
+    def simulator_kwargs(self) -> dict[str, Any]:
+        """The SimulatedWiimote keyword arguments of the link half; the count noise
+        (``noise_raw``) is left out: the sensor half models the chip's noise."""
+        kwargs = link_profile(self.link)
+        kwargs.pop("noise_raw", None)
+        return kwargs
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.simulator_kwargs().get("rate_hz", 100.0))
+
+    @property
+    def loss(self) -> float:
+        return float(self.simulator_kwargs().get("loss", 0.0))
+
+    @property
+    def burst_rate_hz(self) -> float:
+        return float(self.simulator_kwargs().get("burst_rate_hz", 0.0))
+
+    @property
+    def burst_stall_s(self) -> float:
+        return float(self.simulator_kwargs().get("burst_ms", 0.0)) / 1000.0
 
     def to_json(self) -> dict[str, object]:
-        return asdict(self)
+        link = self.simulator_kwargs()
+        out: dict[str, object] = {
+            "name": self.name, "remote_range_g": self.remote_range_g,
+            "nunchuk_range_g": self.nunchuk_range_g, "bias_sd_g": self.bias_sd_g,
+            "gain_sd": self.gain_sd, "noise_sd_g": self.noise_sd_g,
+            "mount_error_deg": self.mount_error_deg, "rate_hz": self.rate_hz,
+            "jitter_s": float(link.pop("jitter_s", 0.0)), "loss": self.loss,
+            "burst_rate_hz": self.burst_rate_hz, "burst_stall_s": self.burst_stall_s,
+            "spike_rate": float(link.pop("spike_rate", 0.0)),
+        }
+        for key in ("rate_hz", "loss", "burst_rate_hz", "burst_ms"):
+            link.pop(key, None)
+        return {**out, **link}  # the bring-up impairments of a link that has them
 
 
 PROFILES: dict[str, ErrorProfile] = {
@@ -64,14 +95,12 @@ PROFILES: dict[str, ErrorProfile] = {
     # What a worn, factory-calibrated Wii Remote over a PC Bluetooth stack gives (docs/sensors.md).
     "realistic": ErrorProfile(
         "realistic", bias_sd_g=0.02, gain_sd=0.02, noise_sd_g=0.01, mount_error_deg=5.0,
-        rate_hz=100.0, jitter_s=0.002, loss=0.02, burst_rate_hz=0.2, burst_stall_s=0.05,
-        spike_rate=2e-4,
+        link="realistic",
     ),
-    # A bad day: loose straps, a congested 2.4 GHz band.
+    # A bad day: loose straps, a congested 2.4 GHz band, a loose Nunchuk plug.
     "harsh": ErrorProfile(
         "harsh", bias_sd_g=0.05, gain_sd=0.05, noise_sd_g=0.03, mount_error_deg=12.0,
-        rate_hz=95.0, jitter_s=0.004, loss=0.08, burst_rate_hz=0.5, burst_stall_s=0.12,
-        spike_rate=1e-3,
+        link="harsh",
     ),
 }
 
@@ -120,9 +149,3 @@ def corrupt(f_true_g: NDArray[np.float64], errs: SensorErrors, noise_sd_g: float
         f = f + rng.normal(0.0, noise_sd_g, f.shape)
     r = errs.range_g[:, None]
     return np.clip(f, -r, r)
-
-
-def with_overrides(profile: ErrorProfile, **changes: float) -> ErrorProfile:
-    """A copy of ``profile`` with some parameters changed."""
-    overrides: dict[str, Any] = dict(changes)  # keys are field names only known at runtime
-    return replace(profile, **overrides)

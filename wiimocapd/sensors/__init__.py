@@ -1,1 +1,0 @@
-"""sensors package."""

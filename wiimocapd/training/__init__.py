@@ -1,0 +1,1 @@
+"""Offline model building: the paired training set, fitting a method, the shipped recipes."""
