@@ -369,7 +369,7 @@ def test_bad_url_is_one_error_and_leaves_nothing(tmp_path: Path, serve: Any, cas
 def test_concurrent_download_into_the_same_out_is_refused(tmp_path: Path, serve: Any) -> None:
     srv = serve(make_zip(github_members()))
     out = tmp_path / "out"
-    from wiimocapd.mocap import _part_path
+    from wiimocapd.mocap.download import _part_path
 
     with open(_part_path(out, srv.url), "a+b") as other:
         fcntl.flock(other.fileno(), fcntl.LOCK_EX)
