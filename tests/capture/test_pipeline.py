@@ -19,7 +19,8 @@ from wiimocapd.capture.pipeline import LiveCapture, run_timeline
 from wiimocapd.capture.snapshot import NUNCHUK_RANGE_G, REMOTE_RANGE_G, SnapshotBuffer
 from wiimocapd.errors import TransportError
 from wiimocapd.transports.base import MonotonicClock, TimedReport
-from wiimocapd.transports.simulated import SimulatedWiimote, accel_calibration_block, default_eeprom
+from wiimocapd.transports.simulated import SimulatedWiimote
+from wiimocapd.transports.wiimote_hardware import accel_calibration_block, default_eeprom
 from wiimocapd.wiimote import session as ses
 
 RATE = 60.0

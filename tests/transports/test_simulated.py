@@ -10,11 +10,11 @@ import pytest
 
 from wiimocapd.errors import TransportError
 from wiimocapd.transports.base import MonotonicClock, TimedReport, Transport, VirtualClock
-from wiimocapd.transports.simulated import (
+from wiimocapd.transports.simulated import SimulatedWiimote
+from wiimocapd.transports.wiimote_hardware import (
     EEPROM_SIZE,
     NUNCHUK_ONE_G_RAW,
     NUNCHUK_ZERO_RAW,
-    SimulatedWiimote,
     accel_calibration_block,
     nunchuk_calibration_block,
 )

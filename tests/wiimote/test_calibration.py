@@ -194,6 +194,6 @@ def test_is_blank() -> None:
 
 
 def test_the_simulated_remote_answers_with_the_real_eeprom_bytes(eeprom: dict[int, int]) -> None:
-    from wiimocapd.transports.simulated import XWIIMOTE_EEPROM_HEAD
+    from wiimocapd.transports.wiimote_hardware import XWIIMOTE_EEPROM_HEAD
 
     assert XWIIMOTE_EEPROM_HEAD == block(eeprom, 0x00, len(XWIIMOTE_EEPROM_HEAD))

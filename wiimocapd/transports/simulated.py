@@ -20,146 +20,38 @@ import math
 import random
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Sequence
 
 from wiimocapd.errors import TransportError
 from wiimocapd.transports.base import Clock, TimedReport, VirtualClock
 from wiimocapd.transports.hid_wiimote import DRIVER_NAME, HidWiimoteDriver
 from wiimocapd.transports.impairments import LinkImpairments
+from wiimocapd.transports.simulated_memory import SimulatedMemory
+from wiimocapd.transports.simulated_reports import SimulatedDataReports
+from wiimocapd.transports.simulated_state import AccelSource, ReadJob
+from wiimocapd.transports.wiimote_hardware import (
+    DATA_MODES,
+    EEPROM_SIZE,
+    ERR_OK,
+    MOTIONPLUS_INACTIVE_ID,
+    NUNCHUK_ID,
+    NUNCHUK_ONE_G_RAW,
+    NUNCHUK_ZERO_RAW,
+    OUTPUT_PAYLOAD_LEN,
+    REPLY_DELAY_S,
+    default_accel_source,
+    default_eeprom,
+    nunchuk_calibration_block,
+    sensor_calibration,
+)
 from wiimocapd.wiimote.identity import wiimote_info
 
 #: Values of ``kernel``: the kernel HID drivers a simulated remote can have bound.
 KERNEL_DRIVERS = ("none", "hid-wiimote")
 
-#: ``accel_source(t) -> (wiimote_g, nunchuk_g or None)``: specific force in g, each in the
-#: device's own axes, at device time ``t`` (seconds on the simulator's clock). Any 3-sequence or
-#: array works; a Nunchuk that gets None reads 1 g along +z (lying flat, at rest).
-AccelSource = Callable[[float], tuple[Any, Any]]
-
-# --- protocol constants (PROTOCOL.md §1.3, §1.4) -------------------------------------------------
-
-#: Output report payload lengths after the id [XE rdesc.dump], PROTOCOL §1.1.
-OUTPUT_PAYLOAD_LEN = {
-    0x10: 1, 0x11: 1, 0x12: 2, 0x13: 1, 0x14: 1, 0x15: 1,
-    0x16: 21, 0x17: 6, 0x18: 21, 0x19: 1, 0x1A: 1,
-}  # fmt: skip
-
-#: Data reporting modes the model streams (0x12 MODE byte), PROTOCOL §1.4.
-DATA_MODES = frozenset({0x30, 0x31, 0x32, 0x33, 0x34, 0x35, 0x36, 0x37, 0x3D, 0x3E, 0x3F})
-
-ERR_OK, ERR_BUSY, ERR_INVALID_SPACE, ERR_NACK, ERR_INVALID_ADDRESS = 0, 4, 6, 7, 8  # [DK]
-
-EEPROM_SIZE = 0x1700  # readable user EEPROM [DK EEPROM_FREE_SIZE; XE: read error from 0x1700]
-
-SLAVE_EEPROM, SLAVE_EXTENSION, SLAVE_MOTIONPLUS, SLAVE_CAMERA = 0x50, 0x52, 0x53, 0x58  # [DW]
-
-NUNCHUK_ID = bytes.fromhex("0000a4200000")  # at 0xA400FA once initialised [K, WU]
-MOTIONPLUS_INACTIVE_ID = bytes.fromhex("0000a6200005")  # at 0xA600FA [K wiimote_cmd_read_mp]
-
-#: First 0x2A bytes of a genuine Wii Remote's EEPROM: IR calibration at 0x00 (+ copy at 0x0B) and
-#: accelerometer calibration at 0x16 (+ backup at 0x20). Source: xwiimote doc/eeprom.dump @4df713d
-#: (fixtures/wiimote/xwiimote_eeprom.dump), MIT licence (data/LICENSE-xwiimote-MIT.txt). The rest of
-#: the dump up to 0x16FF is zero apart from a few bytes near 0x16D0 that nothing documents.
-XWIIMOTE_EEPROM_HEAD = bytes.fromhex(
-    "88858b8b8a973f308c39cd"  # 0x00 IR block (checksum valid, PROTOCOL §1.6)
-    "88858b8b8a973f308c39cd"  # 0x0B IR copy
-    "848286309f9d9f02402e"  # 0x16 accel: zero (531,520,536), 1 g (636,628,638)
-    "848286309f9d9f02402e"  # 0x20 accel backup
-)
-
-ACCEL_ZERO_DEFAULT = (531, 520, 536)  # xwiimote dump, used when no EEPROM block is valid
-ACCEL_ONE_G_DEFAULT = (636, 628, 638)
-
-#: **[model]** A plausible Nunchuk: zero ≈ 512 + small offsets, 1 g ≈ +204 counts (10-bit).
-NUNCHUK_ZERO_RAW = (514, 509, 517)
-NUNCHUK_ONE_G_RAW = (718, 713, 721)
-NUNCHUK_STICK_CAL = (0xE4, 0x1C, 0x81, 0xE2, 0x1E, 0x7F)  # SXmax SXmin SXc SYmax SYmin SYc
-
-_IR_FILL = 0xFF  # IR camera off: its bytes read 0xFF [model, like "ext bytes 0xFF" in §1.4]
-_REPLY_DELAY_S = 0.001  # **[model]** device-side time to answer 0x15 / ack a report
-_WRITE_DELAY_S = 0.002  # **[model]** an I²C/EEPROM write before its 0x22
 
 
-def accel_calibration_block(
-    zero_raw: Sequence[int], one_g_raw: Sequence[int], vm: int = 0x40
-) -> bytes:
-    """10-byte EEPROM accel block ``X0 Y0 Z0 L0 X1 Y1 Z1 L1 VM CK`` (PROTOCOL §1.6)."""
-    out = bytearray()
-    for point in (zero_raw, one_g_raw):
-        x, y, z = (int(v) for v in point)
-        out += bytes((x >> 2, y >> 2, z >> 2, ((x & 3) << 4) | ((y & 3) << 2) | (z & 3)))
-    out.append(vm & 0xFF)
-    out.append((sum(out) + 0x55) & 0xFF)  # CK = (sum 0..8 + 0x55) & 0xFF [WB, DW]
-    return bytes(out)
-
-
-def nunchuk_calibration_block(
-    zero_raw: Sequence[int] = NUNCHUK_ZERO_RAW,
-    one_g_raw: Sequence[int] = NUNCHUK_ONE_G_RAW,
-    stick: Sequence[int] = NUNCHUK_STICK_CAL,
-) -> bytes:
-    """16-byte Nunchuk block at 0xA40020 with CK1/CK2 (PROTOCOL §1.7)."""
-    out = bytearray(accel_calibration_block(zero_raw, one_g_raw)[:8])
-    out += bytes(int(v) & 0xFF for v in stick)
-    ck1 = (sum(out) + 0x55) & 0xFF  # CK1 = sum(0..13) + 0x55, CK2 = CK1 + 0x55 [DC]
-    out += bytes((ck1, (ck1 + 0x55) & 0xFF))
-    return bytes(out)
-
-
-def default_eeprom() -> bytearray:
-    """A 0x1700-byte EEPROM starting with the genuine xwiimote calibration blocks."""
-    eeprom = bytearray(EEPROM_SIZE)
-    eeprom[: len(XWIIMOTE_EEPROM_HEAD)] = XWIIMOTE_EEPROM_HEAD
-    return eeprom
-
-
-def _decode_points(block: bytes) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
-    """Zero and 1 g raw points of an accel calibration block (first 8 bytes)."""
-    points = []
-    for off in (0, 4):
-        lsb = block[off + 3]
-        points.append(
-            (
-                (block[off] << 2) | ((lsb >> 4) & 3),
-                (block[off + 1] << 2) | ((lsb >> 2) & 3),
-                (block[off + 2] << 2) | (lsb & 3),
-            )
-        )
-    return points[0], points[1]
-
-
-def _sensor_calibration(
-    eeprom: bytes | bytearray,
-) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
-    """What the physical accelerometer really does: the first valid EEPROM block, as Nintendo's
-    library picks it (PROTOCOL §1.6); so a corrupted primary block still leaves a true backup."""
-    for off in (0x16, 0x20):
-        block = bytes(eeprom[off : off + 10])
-        if len(block) == 10 and (sum(block[:9]) + 0x55) & 0xFF == block[9]:
-            zero, one = _decode_points(block)
-            if all(o != z for o, z in zip(one, zero)):
-                return zero, one
-    return ACCEL_ZERO_DEFAULT, ACCEL_ONE_G_DEFAULT
-
-
-def default_accel_source(t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """Both devices lying flat at rest: +1 g along z."""
-    return (0.0, 0.0, 1.0), (0.0, 0.0, 1.0)
-
-
-@dataclass
-class _ReadJob:
-    """The one memory read being answered (the Wii Remote runs one at a time [DK])."""
-
-    space: int  # F & 0x0C
-    addr: int  # 24-bit address as sent (A2 A1 A0), advanced by 16 per chunk
-    remaining: int
-    next_t: float  # device time of the next 0x21
-
-
-class SimulatedWiimote:
+class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
     """Behaves like a Wii Remote (+ Nunchuk) on hidraw: 0x15 → 0x20, 0x17 → 0x21, 0x12 → stream.
 
     All parameters except ``accel_source`` are keyword-only.
@@ -293,7 +185,7 @@ class SimulatedWiimote:
 
         self.eeprom = default_eeprom() if eeprom is None else bytearray(eeprom[:EEPROM_SIZE])
         self.eeprom.extend(bytes(EEPROM_SIZE - len(self.eeprom)))
-        zero, one = _sensor_calibration(self.eeprom)
+        zero, one = sensor_calibration(self.eeprom)
         self._wm_zero = tuple(float(v) for v in zero)
         self._wm_scale = tuple(float(o - z) for o, z in zip(one, zero))
         self._nc_zero = tuple(float(v) for v in nunchuk_zero_raw)
@@ -354,7 +246,7 @@ class SimulatedWiimote:
         self._mp_regs = bytearray(256)
         self._mp_regs[0xFA:0x100] = MOTIONPLUS_INACTIVE_ID
         self._cam_regs = bytearray(256)
-        self._read: _ReadJob | None = None
+        self._read: ReadJob | None = None
         self._tasks: list[tuple[float, int, bytes]] = []  # (device time, seq, report) heap
         self._seq = 0
         self._out: deque[TimedReport] = deque()  # in arrival order
@@ -424,7 +316,7 @@ class SimulatedWiimote:
         self._ext_stage = 0
         self._ext_regs = self._fresh_ext_regs()
         self.reporting = False  # "data reporting is disabled and needs to be reset" [XP, DC]
-        self._schedule(now + _REPLY_DELAY_S, self._status_report())
+        self._schedule(now + REPLY_DELAY_S, self._status_report())
 
     def disconnect(self) -> None:
         """Link lost: queued reports vanish; reads/writes raise TransportError until reconnect."""
@@ -616,7 +508,7 @@ class SimulatedWiimote:
         elif rid == 0x18:
             return  # speaker data: accepted, not played, no ack
         elif rid == 0x15:
-            self._schedule(now + _REPLY_DELAY_S, self._status_report())
+            self._schedule(now + REPLY_DELAY_S, self._status_report())
             if self.status_stops_reporting:
                 self.reporting = False  # the kernel's view: every 0x20 resets the DRM [K]
             return  # answered by 0x20 only
@@ -627,7 +519,7 @@ class SimulatedWiimote:
             self._start_read(p, now)
             return  # answered by 0x21 only
         if ack:
-            self._schedule(now + _REPLY_DELAY_S, self._ack(rid, ERR_OK))
+            self._schedule(now + REPLY_DELAY_S, self._ack(rid, ERR_OK))
 
     def _set_mode(self, flags: int, mode: int, now: float) -> None:
         """0x12: data reporting mode and continuous flag; also re-enables reporting (§1.9)."""
@@ -659,235 +551,3 @@ class SimulatedWiimote:
             | (self.leds & 0xF0)
         )
         return bytes((0x20, b0, b1, lf, 0x00, 0x00, self.battery_raw))
-
-    # --- memory (PROTOCOL §1.3 "Address detail") -----------------------------------------------
-
-    def _write_memory(self, p: bytes, now: float) -> None:
-        """0x16 ``F A2 A1 A0 SZ D×16`` → 0x22 with RR = 0x16."""
-        if self._read is not None:
-            self._schedule(now + _REPLY_DELAY_S, self._ack(0x16, ERR_BUSY))  # [DK] one op at a time
-            return
-        space, a2, addr16, size = p[0] & 0x0C, p[1], (p[2] << 8) | p[3], p[4]
-        if size == 0 or size > 16:
-            return  # "A real wiimote silently ignores such a request" [Dolphin WriteData]
-        payload = p[5 : 5 + size]
-        if space == 0x00:
-            err = ERR_INVALID_ADDRESS if addr16 + size > EEPROM_SIZE else ERR_OK
-            if err == ERR_OK:
-                self.eeprom[addr16 : addr16 + size] = payload
-        elif space in (0x04, 0x08):
-            err = self._i2c_write(a2 >> 1, p[3], payload, now)
-        else:
-            err = ERR_INVALID_SPACE
-        self._schedule(now + _WRITE_DELAY_S, self._ack(0x16, err))
-
-    def _i2c_write(self, slave: int, reg: int, payload: bytes, now: float) -> int:
-        """Write registers of one I²C slave (8-bit register, A1 ignored on the bus [Dolphin])."""
-        if slave == SLAVE_EXTENSION and self.extension_plugged:
-            if self.ext_nack_rate > 0 and self._rng.random() < self.ext_nack_rate:
-                return ERR_NACK  # the plug's contact failed this time
-            if not self._ext_answers(now):
-                return ERR_OK  # half inserted: acknowledged by the remote, lost on the way
-            for i, value in enumerate(payload):
-                self._ext_write((reg + i) & 0xFF, value)
-            return ERR_OK
-        if slave == SLAVE_MOTIONPLUS and self.motionplus:
-            # **[model]** stored but never activates (0xA600FE is not modelled; §0.6, §1.8)
-            for i, value in enumerate(payload):
-                self._mp_regs[(reg + i) & 0xFF] = value
-            return ERR_OK
-        if slave == SLAVE_CAMERA:
-            for i, value in enumerate(payload):
-                self._cam_regs[(reg + i) & 0xFF] = value
-            return ERR_OK
-        if slave == SLAVE_EEPROM:
-            return ERR_INVALID_ADDRESS  # EEPROM over I²C → error 8 [Dolphin]
-        return ERR_NACK  # no such slave (no extension, no MotionPlus) [DK]
-
-    def _ext_write(self, reg: int, value: int) -> None:
-        """Nunchuk register write, tracking the unencrypted init sequence (§1.7)."""
-        if reg == 0xF0:
-            if value == 0x55:
-                self._ext_stage = max(self._ext_stage, 1)
-            return
-        if reg == 0xFB:
-            if value == 0x00 and self._ext_stage >= 1:
-                self._ext_stage = 2
-            return
-        if 0x06 <= reg < 0xFA:  # data (live) and ID are read-only
-            self._ext_regs[reg] = value
-
-    def _start_read(self, p: bytes, now: float) -> None:
-        """0x17 ``F A2 A1 A0 S1 S0``: answered over the next milliseconds by 0x21 chunks."""
-        addr = (p[1] << 16) | (p[2] << 8) | p[3]
-        size = (p[4] << 8) | p[5]
-        if self._read is not None:
-            # busy = error 4 [DK], refused the way real remotes refuse it: 0x22 for report 0x17
-            # (Dolphin's emulator ignores the second read instead)
-            self._schedule(now + _REPLY_DELAY_S, self._ack(0x17, ERR_BUSY))
-            return
-        if size == 0:
-            return  # "A zero size request is just ignored, like on the real wiimote" [Dolphin]
-        self._read = _ReadJob(p[0] & 0x0C, addr, size, now + self.read_latency_s)
-
-    def _read_reply(self, addr16: int, se: int, data: bytes = b"") -> bytes:
-        """0x21 ``BB BB SE AH AL D×16`` (data zero-padded)."""
-        b0, b1 = self._buttons_bytes()
-        return bytes((0x21, b0, b1, se, addr16 >> 8, addr16 & 0xFF)) + data.ljust(16, b"\x00")
-
-    def _read_chunk(self, t_dev: float) -> None:
-        """Send the next ≤16-byte chunk of the active read, or its error."""
-        job = self._read
-        assert job is not None
-        n = min(16, job.remaining)
-        addr16 = job.addr & 0xFFFF
-        err, data = self._read_memory(job, n, t_dev)
-        if err != ERR_OK:
-            # on error a real remote sends size nibble 0xF and stops the read [Dolphin]
-            report = self._read_reply(addr16, 0xF0 | err)
-            self._read = None
-        else:
-            report = self._read_reply(addr16, ((n - 1) << 4), data)
-            job.addr += n
-            job.remaining -= n
-            job.next_t = t_dev + self.read_chunk_s
-            if job.remaining == 0:
-                self._read = None
-        if self.link.drops_reply():
-            return  # lost on the link: the host must time out and retry
-        self._send(t_dev, report)
-
-    def _read_memory(self, job: _ReadJob, n: int, t_dev: float) -> tuple[int, bytes]:
-        """``n`` bytes at the job's address, or an error code."""
-        if job.space == 0x00:
-            # the EEPROM repeats every 0x10000 [XE "Block 0x0000 until 0x16ff is repeated"]
-            addr16 = job.addr & 0xFFFF
-            if addr16 + job.remaining > EEPROM_SIZE:
-                return ERR_INVALID_ADDRESS, b""  # whole request out of range → error 8 [Dolphin]
-            return ERR_OK, bytes(self.eeprom[addr16 : addr16 + n])
-        if job.space not in (0x04, 0x08):
-            return ERR_INVALID_SPACE, b""
-        slave, reg = (job.addr >> 16) >> 1, job.addr & 0xFF
-        if slave == SLAVE_EXTENSION and self.extension_plugged:
-            if self._ext_stage < 2 or not self._ext_answers(t_dev):
-                return ERR_OK, b"\xff" * n  # not initialised: reads as 0xFF **[model]**
-            regs = self._ext_regs
-            regs[0:6] = self._nunchuk_bytes(t_dev)
-        elif slave == SLAVE_MOTIONPLUS and self.motionplus:
-            regs = self._mp_regs
-        elif slave == SLAVE_CAMERA:
-            regs = self._cam_regs
-        elif slave == SLAVE_EEPROM:
-            return ERR_INVALID_ADDRESS, b""
-        else:
-            return ERR_NACK, b""
-        return ERR_OK, bytes(regs[(reg + i) & 0xFF] for i in range(n))
-
-    # --- data reports (PROTOCOL §1.4, §1.5, §1.7) ----------------------------------------------
-
-    def _raw3(self, g: Any, zero: tuple[float, ...], scale: tuple[float, ...]) -> list[int]:
-        """g → raw 10-bit counts through a calibration, with noise, clipped to 0..1023."""
-        out = []
-        for i in range(3):
-            v = zero[i] + float(g[i]) * scale[i]
-            if self.noise_raw > 0:
-                v += self._rng.gauss(0.0, self.noise_raw)
-            r = int(math.floor(v + 0.5))
-            out.append(0 if r < 0 else 1023 if r > 1023 else r)
-        return out
-
-    def _spike(self, raw: list[int]) -> None:
-        """Garbage on one axis (a rare glitch the host must reject)."""
-        raw[self._rng.randrange(3)] = self._rng.choice((0, 1023))
-
-    def _nunchuk_bytes(self, t_dev: float) -> bytes:
-        """The Nunchuk's 6 data bytes at ``t_dev`` (normal mode) [K wiimod_nunchuk_in_ext]."""
-        nc_g = self.accel_source(t_dev)[1]
-        if nc_g is None:
-            nc_g = (0.0, 0.0, 1.0)
-        ax, ay, az = self._raw3(nc_g, self._nc_zero, self._nc_scale)
-        return self._pack_nunchuk(ax, ay, az)
-
-    def _pack_nunchuk(self, ax: int, ay: int, az: int) -> bytes:
-        """E0 E1 stick, E2..E4 accel bits 9..2, E5 = Z<1:0> Y<1:0> X<1:0> C Z (0 = pressed)."""
-        sx, sy = self.stick_raw
-        e5 = ((az & 3) << 6) | ((ay & 3) << 4) | ((ax & 3) << 2)
-        e5 |= 0 if self.nunchuk_buttons & 0x02 else 0x02  # C
-        e5 |= 0 if self.nunchuk_buttons & 0x01 else 0x01  # Z
-        return bytes((sx & 0xFF, sy & 0xFF, ax >> 2, ay >> 2, az >> 2, e5))
-
-    def _sample(self, t_dev: float) -> None:
-        """Take one data-report sample at grid time ``t_dev`` and send it if due."""
-        if self._read is not None:
-            return  # "Input reporting is disabled during those reads" [XP]
-        mode = self.mode
-        b0, b1 = self._buttons_bytes()
-        if mode == 0x30:
-            reports: tuple[bytes, ...] = (bytes((0x30, b0, b1)),)
-        else:
-            reports = self._build_data(mode, b0, b1, t_dev)
-        if not self.continuous:
-            # without the continuous flag reports come only when data changes (§1.3 0x12)
-            if reports[0] == self._last_payload:
-                return
-            self._last_payload = reports[0]
-        if self.link.drops_data():
-            return
-        for report in reports:
-            self._send(t_dev, report)
-
-    def _build_data(self, mode: int, b0: int, b1: int, t_dev: float) -> tuple[bytes, ...]:
-        """Report bytes for one data mode other than 0x30 (layouts: PROTOCOL §1.4 table)."""
-        wm_g, nc_g = self.accel_source(t_dev)
-        n_ext = {0x32: 8, 0x34: 19, 0x35: 16, 0x36: 9, 0x37: 6, 0x3D: 21}.get(mode, 0)
-        nunchuk = n_ext > 0 and self.extension_initialised
-        spike_on = ""
-        if self.spike_rate > 0 and self._rng.random() < self.spike_rate:
-            spike_on = "nunchuk" if nunchuk and self._rng.random() < 0.5 else "wiimote"
-        raw = self._raw3(wm_g, self._wm_zero, self._wm_scale)
-        if spike_on == "wiimote":
-            self._spike(raw)
-        x, y, z = raw
-        if mode in (0x3E, 0x3F):
-            return self._interleaved(b0, b1, x, y, z)
-        # §1.5: x bits 1..0 in B0 bits 6..5; y bit 1 in B1 bit 5; z bit 1 in B1 bit 6
-        a0 = b0 | ((x & 3) << 5)
-        a1 = b1 | (((y >> 1) & 1) << 5) | (((z >> 1) & 1) << 6)
-        accel = bytes((a0, a1, x >> 2, y >> 2, z >> 2))
-        ext = b""
-        if nunchuk:
-            nraw = self._raw3(nc_g if nc_g is not None else (0.0, 0.0, 1.0), self._nc_zero,
-                              self._nc_scale)
-            if spike_on == "nunchuk":
-                self._spike(nraw)
-            # **[model]** bytes after the Nunchuk's 6 read as 0x00 (its registers 0x06..)
-            ext = self._pack_nunchuk(*nraw).ljust(n_ext, b"\x00")[:n_ext]
-        elif n_ext:
-            ext = b"\xff" * n_ext  # no extension, or not initialised (§1.4)
-        if mode == 0x31:
-            return (bytes((0x31,)) + accel,)
-        if mode == 0x32:
-            return (bytes((0x32, b0, b1)) + ext,)
-        if mode == 0x33:
-            return (bytes((0x33,)) + accel + bytes((_IR_FILL,)) * 12,)
-        if mode == 0x34:
-            return (bytes((0x34, b0, b1)) + ext,)
-        if mode == 0x35:
-            return (bytes((0x35,)) + accel + ext,)
-        if mode == 0x36:
-            return (bytes((0x36, b0, b1)) + bytes((_IR_FILL,)) * 10 + ext,)
-        if mode == 0x37:
-            return (bytes((0x37,)) + accel + bytes((_IR_FILL,)) * 10 + ext,)
-        return (bytes((0x3D,)) + ext,)  # 0x3d: E×21, no buttons
-
-    def _interleaved(self, b0: int, b1: int, x: int, y: int, z: int) -> tuple[bytes, ...]:
-        """0x3e + 0x3f pair: 8-bit X in 0x3e, Y in 0x3f, Z split over the spare button bits
-        (inverse of K handler_drm_SKAI1/2); IR bytes 0xFF."""
-        z8 = z >> 2
-        r1 = bytes(
-            (0x3E, b0 | (((z8 >> 4) & 3) << 5), b1 | (((z8 >> 6) & 3) << 5), x >> 2)
-        ) + bytes((_IR_FILL,)) * 18
-        r2 = bytes(
-            (0x3F, b0 | ((z8 & 3) << 5), b1 | (((z8 >> 2) & 3) << 5), y >> 2)
-        ) + bytes((_IR_FILL,)) * 18
-        return r1, r2
