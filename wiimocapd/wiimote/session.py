@@ -17,24 +17,19 @@ extension init is retried with back-off, and again on a later status report.
 
 from __future__ import annotations
 
-from collections import Counter, deque
-from dataclasses import dataclass, field
-from enum import Enum
-from typing import Any, ClassVar, Literal
+from collections import deque
+from typing import Any
 
 from wiimocapd.controller import (
     AccelSample,
     BatteryStatus,
     LinkRecovered,
     LinkStale,
-    Notice,
     ReconnectNeeded,
-    SensorPresence,
     SessionEvent,
     Streaming,
 )
 from wiimocapd.errors import (
-    CalibrationError,
     ReportError,
     ShortReportError,
     UnknownReportError,
@@ -42,18 +37,12 @@ from wiimocapd.errors import (
 from wiimocapd.transports.base import DeviceInfo
 from wiimocapd.wiimote import commands
 from wiimocapd.wiimote.calibration import (
-    DEFAULT_NUNCHUK,
     AccelCalibration,
-    choose_wiimote_calibration,
-    is_blank,
-    parse_nunchuk_calibration,
-    parse_wiimote_calibration,
 )
 from wiimocapd.wiimote.extension import (
     ExtensionKind,
     NunchukState,
     decode_nunchuk,
-    identify_extension,
 )
 from wiimocapd.wiimote.identity import NAME_RVL_CNT_01, PRODUCT_RVL_CNT_01, is_wii_remote
 from wiimocapd.wiimote.reports import (
@@ -66,6 +55,36 @@ from wiimocapd.wiimote.reports import (
     ReportId,
     StatusReport,
     parse_input,
+)
+from wiimocapd.wiimote.session_bringup import BringUp
+from wiimocapd.wiimote.session_types import (
+    BUSY_RETRY_DELAY_S,
+    ERROR_BUSY,
+    ERROR_REASONS,
+    EXT_INIT_ATTEMPTS,
+    EXTENSION_STATES,
+    ID_PURPOSES,
+    MAX_BUSY_RETRIES,
+    MODE_RESEND_MIN_S,
+    MODE_SILENCE_S,
+    MODE_TAIL_S,
+    MODE_WITH_NUNCHUK,
+    MODE_WITHOUT_NUNCHUK,
+    MOTIONPLUS_REGISTER_FILE,
+    NUNCHUK_DATA_SIZE,
+    RESET_MODE,
+    CalibrationRead,
+    ExtensionChanged,
+    ExtensionGaveUp,
+    ExtensionRetry,
+    ForeignReply,
+    MemRequest,
+    ModeReasserted,
+    MotionPlusActive,
+    Purpose,
+    ReplyError,
+    SessionState,
+    SessionStats,
 )
 
 __all__ = [
@@ -91,263 +110,10 @@ __all__ = [
 ]
 
 # Dolphin error codes for 0x21 (low nibble) and 0x22 [DK]
-ERROR_BUSY = 4
-ERROR_REASONS = {4: "busy", 6: "invalid_space", 7: "nack", 8: "invalid_address"}
-
-BUSY_RETRY_DELAY_S = 0.05  # give the remote's running read time to finish before re-sending [DK]
-# Busy is not a failure (the other master's read was running): re-send this many times, ~1 s.
-MAX_BUSY_RETRIES = 20
-NOT_READY_RETRY_DELAY_S = 0.1  # extension registers still 0xFF: wait, re-read [WU nunchuk.c]
-NOT_READY_RETRIES = 3
-# Extension init attempts and the pause before each retry: 0.1, 0.2, 0.4, then 0.8 s, so 12
-# attempts span ~7 s. wiiuse repeats its whole init up to 10 times, 500 ms apart [WU events.c].
-EXT_INIT_ATTEMPTS = 12
-EXT_RETRY_BASE_S = 0.1
-EXT_RETRY_MAX_S = 0.8
-MODE_WITH_NUNCHUK = ReportId.CORE_ACCEL_EXT16  # kernel DRM_KAE for accel + extension [K]
-MODE_WITHOUT_NUNCHUK = ReportId.CORE_ACCEL
-RESET_MODE = ReportId.CORE  # Dolphin ResetDataReporting: non-continuous 0x30 [PROTOCOL §1.11]
-# Mode guard. A report of another mode re-sends ours at once, then not again for
-# MODE_RESEND_MIN_S (the reports already on their way would each ask for it); a report of the
-# mode we just left, within MODE_TAIL_S of leaving it, is that mode's tail, not a foreign change.
-# (hid-wiimote answers a 0x20 with its own 0x12 within a millisecond or two, after ours: the
-# re-send must not wait for our own routine one to age.)
-# With no data report for MODE_SILENCE_S (4 report periods) the mode is re-sent too: hid-wiimote
-# sets a *non-continuous* mode, 0x30 when none of its input nodes is open, which stops the
-# stream without a report in another mode [K wiiproto_req_drm]. A re-send during a link stall
-# costs nothing; the watchdog (stale_after_s) reports the stall as before.
-MODE_RESEND_MIN_S = 0.02
-MODE_TAIL_S = 0.05
-MODE_SILENCE_S = 0.04
-NUNCHUK_DATA_SIZE = 6
-_GAVE_UP_KIND = {"not_ready": ExtensionKind.NOT_READY, "unknown_id": ExtensionKind.UNKNOWN}
-MOTIONPLUS_REGISTER_FILE = 0xA6  # byte 2 of an id read from 0xA600FA (inactive M+) [K, WU]
-
-
-class SessionState(Enum):
-    """Where the bring-up (or an extension hot-plug) stands."""
-
-    IDLE = "idle"  # constructed, start() not called yet
-    RESETTING = "resetting"  # 0x12 reset, LEDs and 0x15 sent; waiting for the 0x20
-    READING_CALIBRATION = "reading_calibration"  # EEPROM 0x16 (then backup 0x20)
-    INIT_EXTENSION = "init_extension"  # 0x55 -> 0xA400F0, 0x00 -> 0xA400FB
-    READING_EXTENSION_ID = "reading_extension_id"  # 6 bytes at 0xA400FA
-    READING_EXTENSION_CALIBRATION = "reading_extension_calibration"  # 16 bytes at 0xA40020
-    STREAMING = "streaming"  # continuous 0x31 / 0x35
-
-
-EXTENSION_STATES = frozenset(
-    {
-        SessionState.INIT_EXTENSION,
-        SessionState.READING_EXTENSION_ID,
-        SessionState.READING_EXTENSION_CALIBRATION,
-    }
-)
-
-
-# ---------------------------------------------------------------------------------------------
-# Wii Remote events (the controller-neutral ones come from wiimocapd.controller)
-
-
-@dataclass(frozen=True)
-class ExtensionChanged(SensorPresence):
-    """The extension kind changed (plugged, unplugged, identified, or MotionPlus pass-through);
-    the Nunchuk sensor is present only while the kind is NUNCHUK."""
-
-    kind: ExtensionKind
-
-    @property
-    def sensor(self) -> str:
-        return "nunchuk"
-
-    @property
-    def present(self) -> bool:
-        return self.kind is ExtensionKind.NUNCHUK
-
-    @property
-    def detail(self) -> str:
-        return self.kind.value
-
-
-@dataclass(frozen=True)
-class CalibrationRead(Notice):
-    """The calibration now in use for a sensor (``source`` says if it is measured or default)."""
-
-    which: Literal["remote", "nunchuk"]
-    calibration: AccelCalibration
-    event: ClassVar[str] = "calibration_read"
-    level: ClassVar[str] = "info"
-
-    def fields(self) -> dict[str, Any]:
-        cal = self.calibration
-        return {"which": self.which, "source": cal.source, "zero": list(cal.zero),
-                "one_g": list(cal.one_g)}
-
-
-@dataclass(frozen=True)
-class ReplyError(Notice):
-    """A memory request failed (error code from 0x21/0x22, or None after the last timeout)."""
-
-    address: int
-    error_code: int | None
-    reason: str
-    event: ClassVar[str] = "reply_error"
-    level: ClassVar[str] = "debug"
-
-    def fields(self) -> dict[str, Any]:
-        return {"address": f"0x{self.address:06x}", "code": self.error_code,
-                "reason": self.reason}
-
-
-@dataclass(frozen=True)
-class ForeignReply(Notice):
-    """A 0x21/0x22 that answers nothing we asked: another master's (hid-wiimote's) or a late
-    duplicate. Ignored."""
-
-    report_id: int
-    why: str
-    event: ClassVar[str] = "foreign_reply"
-    level: ClassVar[str] = "debug"
-
-    def fields(self) -> dict[str, Any]:
-        return {"report": f"0x{self.report_id:02x}", "why": self.why}
-
-
-@dataclass(frozen=True)
-class ModeReasserted(Notice):
-    """Our reporting mode was sent again: ``seen`` is the foreign mode that arrived, or None
-    when the stream had gone silent."""
-
-    mode: int
-    seen: int | None
-    event: ClassVar[str] = "mode_reasserted"
-    level: ClassVar[str] = "debug"
-
-    def fields(self) -> dict[str, Any]:
-        return {"mode": f"0x{self.mode:02x}",
-                "seen": None if self.seen is None else f"0x{self.seen:02x}"}
-
-
-@dataclass(frozen=True)
-class ExtensionRetry(Notice):
-    """Extension init attempt ``attempt`` failed; the next one starts after ``delay_s``."""
-
-    attempt: int
-    delay_s: float
-    reason: str
-    event: ClassVar[str] = "extension_init_retry"
-    level: ClassVar[str] = "info"
-
-    def fields(self) -> dict[str, Any]:
-        return {"attempt": self.attempt, "delay_s": round(self.delay_s, 3), "reason": self.reason}
-
-
-@dataclass(frozen=True)
-class ExtensionGaveUp(Notice):
-    """Every attempt of an init series failed; a later status report starts a new series."""
-
-    attempts: int
-    reason: str
-    event: ClassVar[str] = "extension_init_failed"
-    level: ClassVar[str] = "warning"
-
-    def fields(self) -> dict[str, Any]:
-        return {"attempts": self.attempts, "reason": self.reason,
-                "hint": "re-seat the Nunchuk plug; retried on the next status report"}
-
-
-@dataclass(frozen=True)
-class MotionPlusActive(Notice):
-    """The extension port answers as an active MotionPlus: somebody else (hid-wiimote, for an
-    open Motion Plus input node) mapped it. Its pass-through frames are dropped [K, §0.6]."""
-
-    kind: ExtensionKind
-    event: ClassVar[str] = "motionplus_active"
-    level: ClassVar[str] = "warning"
-
-    def fields(self) -> dict[str, Any]:
-        return {"kind": self.kind.value,
-                "hint": "close the program reading the remote's Motion Plus input device; "
-                        "the Nunchuk is unavailable meanwhile"}
-
-
-@dataclass
-class SessionStats:
-    """Counters for the canonical stats log line: reports by id, unusable ones by reason."""
-
-    reports_by_id: Counter[int] = field(default_factory=Counter)
-    # short, unknown_id, malformed, error_code, bad_calibration
-    unusable: Counter[str] = field(default_factory=Counter)
-    foreign: Counter[str] = field(default_factory=Counter)  # replies by why; not data lost
-    timeouts: int = 0
-    retries: int = 0
-    mode_resends: int = 0  # our mode re-sent after a foreign mode or a silent stream
-    extension_attempts: int = 0
-
-
-# ---------------------------------------------------------------------------------------------
-# memory requests
-
-
-class _Purpose(Enum):
-    CALIBRATION = "calibration"
-    CALIBRATION_BACKUP = "calibration_backup"
-    EXT_INIT1 = "ext_init1"
-    EXT_INIT2 = "ext_init2"
-    EXT_ID = "ext_id"
-    EXT_CALIBRATION = "ext_calibration"
-    EXT_VERIFY = "ext_verify"  # id re-read after a status report we did not ask for
-
-
-_EXTENSION_PURPOSES = frozenset(
-    {_Purpose.EXT_INIT1, _Purpose.EXT_INIT2, _Purpose.EXT_ID, _Purpose.EXT_CALIBRATION,
-     _Purpose.EXT_VERIFY}
-)
-_ID_PURPOSES = frozenset({_Purpose.EXT_ID, _Purpose.EXT_VERIFY})
-
-
-@dataclass
-class _MemRequest:
-    """One 0x16 write or 0x17 read, re-encoded on every send so the rumble bit stays current."""
-
-    purpose: _Purpose
-    address: int
-    size: int = 0  # read size; 0 for a write
-    data: bytes = b""  # write payload
-    not_before: float = float("-inf")
-    sent_at: float = 0.0
-    sends: int = 0
-    busy: int = 0  # busy replies so far
-    received: bytearray = field(default_factory=bytearray)
-    abandoned: bool = False  # its sequence was aborted; swallow the reply, keep the slot busy
-
-    @property
-    def is_write(self) -> bool:
-        return self.size == 0
-
-    @property
-    def report_id(self) -> int:
-        return ReportId.WRITE_MEMORY if self.is_write else ReportId.READ_MEMORY
-
-    @property
-    def next_address_low16(self) -> int:
-        # reads > 16 bytes arrive in chunks, each with the address +16 [XP, DC]
-        return (self.address + len(self.received)) & 0xFFFF
-
-    @property
-    def next_chunk_size(self) -> int:
-        return min(commands.MAX_WRITE_SIZE, self.size - len(self.received))
-
-    def encode(self, rumble: bool) -> bytes:
-        if self.is_write:
-            return commands.write_memory(self.address, self.data, rumble=rumble)
-        return commands.read_memory(self.address, self.size, rumble=rumble)
-
-
 # ---------------------------------------------------------------------------------------------
 
 
-class WiimoteSession:
+class WiimoteSession(BringUp):
     """Per-controller protocol state machine; pure, deterministic, driven by the caller's clock."""
 
     def __init__(
@@ -401,8 +167,8 @@ class WiimoteSession:
         self.buttons = Buttons.NONE
         self.nunchuk: NunchukState | None = None
         self.mode: int | None = None  # reporting mode last sent while streaming
-        self._queue: deque[_MemRequest] = deque()
-        self._inflight: _MemRequest | None = None
+        self._queue: deque[MemRequest] = deque()
+        self._inflight: MemRequest | None = None
         self._primary_block: bytes | None = None
         self._not_ready_reads = 0
         self._status_sent_at: float | None = None  # our 0x15 awaiting its 0x20
@@ -529,7 +295,7 @@ class WiimoteSession:
         self._last_report_t = t  # the watchdog counts from here: the stream starts now
         self._last_data_t = t
 
-    def _enqueue(self, req: _MemRequest) -> None:
+    def _enqueue(self, req: MemRequest) -> None:
         self._queue.append(req)
 
     def _pump(self, t: float) -> None:
@@ -539,7 +305,7 @@ class WiimoteSession:
         req = self._queue.popleft()
         self._transmit(req, t)
 
-    def _transmit(self, req: _MemRequest, t: float) -> None:
+    def _transmit(self, req: MemRequest, t: float) -> None:
         req.received.clear()
         req.sends += 1
         req.sent_at = t
@@ -547,12 +313,12 @@ class WiimoteSession:
         self._send(req.encode(self.rumble))
 
     def _read(
-        self, purpose: _Purpose, address: int, size: int, not_before: float = float("-inf")
+        self, purpose: Purpose, address: int, size: int, not_before: float = float("-inf")
     ) -> None:
-        self._enqueue(_MemRequest(purpose, address, size=size, not_before=not_before))
+        self._enqueue(MemRequest(purpose, address, size=size, not_before=not_before))
 
-    def _write(self, purpose: _Purpose, address: int, value: int) -> None:
-        self._enqueue(_MemRequest(purpose, address, data=bytes([value])))
+    def _write(self, purpose: Purpose, address: int, value: int) -> None:
+        self._enqueue(MemRequest(purpose, address, data=bytes([value])))
 
     # -- receiving ----------------------------------------------------------------------------
 
@@ -645,7 +411,7 @@ class WiimoteSession:
                 # a status we did not ask for: the port may have changed under us (a MotionPlus
                 # mapped over the Nunchuk raises no flag change [K]); re-read the id only
                 self._ext_active = True
-                self._read(_Purpose.EXT_VERIFY, commands.EXT_ID, commands.EXT_ID_SIZE)
+                self._read(Purpose.EXT_VERIFY, commands.EXT_ID, commands.EXT_ID_SIZE)
         if self._streamed:
             # a 0x20 stops data reporting: re-send the mode after every one [K, XP, DC]
             self._send_mode(events, t)
@@ -672,7 +438,7 @@ class WiimoteSession:
             # (the kernel also cuts a reply to the size it asked for [K handler_data])
             self._foreign(ReportId.READ_DATA, "size", events)
             return
-        if (req.purpose in _ID_PURPOSES and not req.received and len(r.data) > 2
+        if (req.purpose in ID_PURPOSES and not req.received and len(r.data) > 2
                 and r.data[2] == MOTIONPLUS_REGISTER_FILE):
             # "?? ?? A6 20 00 05" is the inactive MotionPlus answering a read of 0xA600FA:
             # somebody else's read; an extension id at 0xA400FA has A4 there [K, §1.7]
@@ -704,7 +470,7 @@ class WiimoteSession:
         else:
             self._foreign(ReportId.ACK, "not_our_request", events)
 
-    def _on_busy(self, req: _MemRequest, t: float, events: list[SessionEvent]) -> None:
+    def _on_busy(self, req: MemRequest, t: float, events: list[SessionEvent]) -> None:
         """Another read was running (perhaps another master's) [DK]: re-send after a pause."""
         self._inflight = None
         if req.abandoned:
@@ -718,7 +484,7 @@ class WiimoteSession:
         self._queue.appendleft(req)
 
     def _on_request_error(
-        self, req: _MemRequest, error: int, t: float, events: list[SessionEvent],
+        self, req: MemRequest, error: int, t: float, events: list[SessionEvent],
         inflight: bool = True,
     ) -> None:
         self.stats.unusable["error_code"] += 1
@@ -785,191 +551,3 @@ class WiimoteSession:
         if gap > self.reconnect_after_s and not self._reconnect_signalled:
             self._reconnect_signalled = True
             events.append(ReconnectNeeded(t, gap))
-
-    # -- the bring-up sequence ----------------------------------------------------------------
-
-    @property
-    def _ext_busy(self) -> bool:
-        return self._ext_active or any(r.purpose in _EXTENSION_PURPOSES for r in self._queue)
-
-    def _begin_calibration(self) -> None:
-        self.state = SessionState.READING_CALIBRATION
-        self._read(
-            _Purpose.CALIBRATION, commands.EEPROM_CALIBRATION, commands.WIIMOTE_CALIBRATION_SIZE
-        )
-
-    def _begin_extension(self) -> None:
-        """A new init series: up to ``extension_attempts`` attempts with back-off."""
-        self._ext_attempt = 0
-        self._ext_gave_up = False
-        self._ext_retry_at = None
-        self._start_extension_attempt()
-
-    def _start_extension_attempt(self) -> None:
-        # init without encryption; never touch 0xA600FE (MotionPlus) [K, §0.6]
-        self._ext_attempt += 1
-        self.stats.extension_attempts += 1
-        self._ext_active = True
-        self.state = SessionState.INIT_EXTENSION
-        self._not_ready_reads = 0
-        self._write(_Purpose.EXT_INIT1, commands.EXT_INIT1, commands.EXT_INIT1_VALUE)
-
-    def _abort_extension(self) -> None:
-        self._queue = deque(r for r in self._queue if r.purpose not in _EXTENSION_PURPOSES)
-        if self._inflight is not None and self._inflight.purpose in _EXTENSION_PURPOSES:
-            self._inflight.abandoned = True
-        self._ext_active = False
-        self._ext_retry_at = None
-        self._ext_gave_up = False
-        self._ext_attempt = 0
-
-    def _set_extension(self, kind: ExtensionKind, events: list[SessionEvent]) -> None:
-        if kind is not ExtensionKind.NUNCHUK:
-            self.nunchuk_calibration = None
-            self.nunchuk = None
-        if kind is not self.extension:
-            self.extension = kind
-            events.append(ExtensionChanged(kind))
-            if kind in (ExtensionKind.MOTIONPLUS_ACTIVE,
-                        ExtensionKind.MOTIONPLUS_NUNCHUK_PASSTHROUGH,
-                        ExtensionKind.MOTIONPLUS_CLASSIC_PASSTHROUGH):
-                events.append(MotionPlusActive(kind))
-
-    def _finish_calibration(
-        self, cal: AccelCalibration, t: float, events: list[SessionEvent]
-    ) -> None:
-        self.calibration = cal
-        events.append(CalibrationRead("remote", cal))
-        if self.extension_connected:
-            self._begin_extension()
-        else:
-            self._enter_streaming(t, events)
-
-    def _on_done(
-        self, req: _MemRequest, data: bytes | None, t: float, events: list[SessionEvent]
-    ) -> None:
-        """Advance the sequence after a request finished (``data`` None = failed for good)."""
-        purpose = req.purpose
-        if purpose is _Purpose.CALIBRATION:
-            self._primary_block = data
-            if data is not None:
-                try:
-                    cal = parse_wiimote_calibration(data, "eeprom_0x16")
-                except CalibrationError:
-                    self.stats.unusable["bad_calibration"] += 1
-                else:
-                    self._finish_calibration(cal, t, events)
-                    return
-            # Nintendo's rule: block 1 if valid, else block 2, else defaults [WB]
-            self._read(
-                _Purpose.CALIBRATION_BACKUP,
-                commands.EEPROM_CALIBRATION_BACKUP,
-                commands.WIIMOTE_CALIBRATION_SIZE,
-            )
-        elif purpose is _Purpose.CALIBRATION_BACKUP:
-            cal = choose_wiimote_calibration(self._primary_block, data)
-            if data is not None and cal.source != "eeprom_0x20":
-                self.stats.unusable["bad_calibration"] += 1
-            self._finish_calibration(cal, t, events)
-        elif purpose is _Purpose.EXT_INIT1:
-            if data is None:
-                self._extension_attempt_failed(t, events, "init_write")
-            else:
-                self._write(_Purpose.EXT_INIT2, commands.EXT_INIT2, commands.EXT_INIT2_VALUE)
-        elif purpose is _Purpose.EXT_INIT2:
-            if data is None:
-                self._extension_attempt_failed(t, events, "init_write")
-            else:
-                self.state = SessionState.READING_EXTENSION_ID
-                self._read(_Purpose.EXT_ID, commands.EXT_ID, commands.EXT_ID_SIZE)
-        elif purpose is _Purpose.EXT_ID:
-            self._on_extension_id(data, t, events)
-        elif purpose is _Purpose.EXT_CALIBRATION:
-            self._on_extension_calibration(data, t, events)
-        elif purpose is _Purpose.EXT_VERIFY:
-            self._on_extension_verify(data, t, events)
-
-    def _extension_attempt_failed(self, t: float, events: list[SessionEvent],
-                                  reason: str) -> None:
-        """This attempt is over: schedule the next one, or give up until a later 0x20.
-
-        The extension kind stays what it was while retries remain (a Nunchuk being
-        re-initialised keeps streaming whatever it sends); giving up drops it."""
-        self._ext_active = False
-        if self._ext_attempt < self.extension_attempts:
-            delay = min(EXT_RETRY_BASE_S * 2 ** (self._ext_attempt - 1), EXT_RETRY_MAX_S)
-            self._ext_retry_at = t + delay
-            events.append(ExtensionRetry(self._ext_attempt, delay, reason))
-        else:
-            self._ext_gave_up = True
-            events.append(ExtensionGaveUp(self._ext_attempt, reason))
-            self._set_extension(_GAVE_UP_KIND.get(reason, ExtensionKind.NONE), events)
-        # stream the remote (and a still-working Nunchuk) while the retries wait
-        if not self._streamed or self.state in EXTENSION_STATES:
-            self._enter_streaming(t, events)
-
-    def _on_extension_id(self, data: bytes | None, t: float, events: list[SessionEvent]) -> None:
-        if data is None:  # error 7/8 (perhaps another master's) or timeouts
-            self._extension_attempt_failed(t, events, "id_read")
-            return
-        kind = identify_extension(data)
-        if kind is ExtensionKind.NOT_READY:
-            if self._not_ready_reads < NOT_READY_RETRIES:
-                self._not_ready_reads += 1
-                self._read(_Purpose.EXT_ID, commands.EXT_ID, commands.EXT_ID_SIZE,
-                           not_before=t + NOT_READY_RETRY_DELAY_S)
-                return
-            # all 0xFF although the flag says plugged: half inserted, or still waking up [CW]
-            self._extension_attempt_failed(t, events, "not_ready")
-            return
-        if kind is ExtensionKind.UNKNOWN:
-            self._extension_attempt_failed(t, events, "unknown_id")
-            return
-        # MotionPlus pass-through ids are reported as such (log-worthy) but no data is decoded:
-        # its Nunchuk accel loses bits in that mode [K, §0.6]
-        self._set_extension(kind, events)
-        if kind is ExtensionKind.NUNCHUK:
-            self.state = SessionState.READING_EXTENSION_CALIBRATION
-            self._not_ready_reads = 0
-            self._read(
-                _Purpose.EXT_CALIBRATION, commands.EXT_CALIBRATION, commands.EXT_CALIBRATION_SIZE
-            )
-        else:
-            self._ext_active = False
-            self._enter_streaming(t, events)
-
-    def _on_extension_calibration(
-        self, data: bytes | None, t: float, events: list[SessionEvent]
-    ) -> None:
-        if data is not None and is_blank(data) and self._not_ready_reads < NOT_READY_RETRIES:
-            # "the Wiimote is lagging behind init": re-read after a short delay [WU nunchuk.c]
-            self._not_ready_reads += 1
-            self._read(
-                _Purpose.EXT_CALIBRATION,
-                commands.EXT_CALIBRATION,
-                commands.EXT_CALIBRATION_SIZE,
-                not_before=t + NOT_READY_RETRY_DELAY_S,
-            )
-            return
-        cal = DEFAULT_NUNCHUK if data is None else parse_nunchuk_calibration(data)
-        self.nunchuk_calibration = cal
-        self._ext_active = False
-        self._ext_attempt = 0
-        events.append(CalibrationRead("nunchuk", cal))
-        self._enter_streaming(t, events)
-
-    def _on_extension_verify(self, data: bytes | None, t: float,
-                             events: list[SessionEvent]) -> None:
-        """Id re-read after an unsolicited 0x20, the Nunchuk in use: act only on a clear
-        answer (a failed read may be another master's reply; the Nunchuk stays)."""
-        self._ext_active = False
-        if data is None:
-            return
-        kind = identify_extension(data)
-        if kind is ExtensionKind.NUNCHUK or kind is ExtensionKind.UNKNOWN:
-            return
-        if kind is ExtensionKind.NOT_READY:
-            self._begin_extension()  # blank registers: initialise it again
-            return
-        self._set_extension(kind, events)  # e.g. a MotionPlus mapped over it: frames dropped
-        self._send_mode(events, t)
