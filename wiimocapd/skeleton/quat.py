@@ -2,8 +2,7 @@
 
 Conventions (the whole project relies on them):
 
-* ``[w, x, y, z]`` component order at every API; scipy's ``Rotation`` (``[x, y, z, w]``) is used
-  internally only.
+* ``[w, x, y, z]`` component order at every API; scipy's ``Rotation`` (``[x, y, z, w]``) inside.
 * Hamilton product, active rotations: ``rotate(q, v) = q v q*`` and ``to_matrix(q) @ v`` agree,
   ``multiply(a, b)`` applies ``b`` first, then ``a`` (like ``A @ B`` on column vectors).
 * Euler angles: ``from_euler(angles, "ZXY")`` (intrinsic, the BVH semantics) is
@@ -11,8 +10,7 @@ Conventions (the whole project relies on them):
   reverses the product (extrinsic, fixed axes). Angles are radians unless ``degrees=True``.
 * ``q`` and ``-q`` are the same rotation; functions that compare or blend rotations take care of the
   sign (``geodesic_angle``, ``slerp``, ``mean_quaternion``); before averaging, PCA or regression on
-  quaternion coordinates, call ``align_hemisphere`` against a per-joint reference (never
-  ``w >= 0``).
+  quaternion coordinates, align them to a per-joint reference (``align_hemisphere``, not w>=0).
 
 All functions are vectorised over the leading axes and broadcast like numpy.
 """
@@ -218,15 +216,8 @@ def to_matrix(q: ArrayLike) -> NDArray[np.float64]:
 
 def _check_order(order: str) -> str:
     order = order.upper()
-    if (
-        len(order) != 3
-        or any(c not in _AXES for c in order)
-        or order[0] == order[1]
-        or order[1] == order[2]
-    ):
-        raise ValueError(
-            f"Euler order must be 3 of X/Y/Z with no axis twice in a row, got {order!r}"
-        )
+    if len(order) != 3 or any(c not in _AXES for c in order) or order[1] in order[::2]:
+        raise ValueError(f"Euler order must be 3 of X/Y/Z, no axis twice in a row: {order!r}")
     return order
 
 
@@ -426,9 +417,8 @@ def exp(rotvec: ArrayLike) -> NDArray[np.float64]:
     angle = np.linalg.norm(r, axis=-1, keepdims=True)
     half = 0.5 * angle
     # sin(angle/2)/angle -> 1/2 - angle²/48 near 0
-    k = np.where(
-        angle > 1e-6, np.sin(half) / np.where(angle > 1e-6, angle, 1.0), 0.5 - angle * angle / 48.0
-    )
+    big = angle > 1e-6
+    k = np.where(big, np.sin(half) / np.where(big, angle, 1.0), 0.5 - angle * angle / 48.0)
     return np.concatenate([np.cos(half), k * r], axis=-1)
 
 
