@@ -94,8 +94,8 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
                     if pending[i] is None:
                         drained_until[i] = tick
                         continue
-                r = pending[i]
-                if r is not None and r.t <= tick and (best < 0 or r.t < pending[best].t):  # type: ignore[union-attr]
+                r, held = pending[i], pending[best] if best >= 0 else None
+                if r is not None and r.t <= tick and (held is None or r.t < held.t):
                     best = i
             if best < 0:
                 break

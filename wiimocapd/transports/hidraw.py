@@ -159,11 +159,15 @@ class HidrawScanner:
     def __init__(self, backend: ModuleType | None = None,
                  enumerate_fn: Callable[[], list[DeviceInfo]] | None = None, *,
                  match: DeviceMatcher | None = None) -> None:
-        if enumerate_fn is None and match is None:
-            raise ValueError("HidrawScanner needs match= (which devices to take) or enumerate_fn")
         self._backend = backend
-        self._enumerate = enumerate_fn or (
-            lambda: enumerate_devices(match, self._backend))  # type: ignore[arg-type]
+        self._enumerate: Callable[[], list[DeviceInfo]]
+        if enumerate_fn is not None:
+            self._enumerate = enumerate_fn
+        elif match is not None:
+            wanted = match
+            self._enumerate = lambda: enumerate_devices(wanted, self._backend)
+        else:
+            raise ValueError("HidrawScanner needs match= (which devices to take) or enumerate_fn")
         self.claimed: dict[int, str] = {}
         self._lock = threading.Lock()
 

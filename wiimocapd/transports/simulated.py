@@ -364,7 +364,7 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
     def read(self, timeout_s: float) -> TimedReport | None:
         """Next input report by arrival time, waiting on the clock at most ``timeout_s``."""
         clock = self.clock
-        virtual = callable(getattr(clock, "advance_to", None))
+        virtual = clock if isinstance(clock, VirtualClock) else None
         # a real clock sleeps in short slices so writes from another thread are answered promptly
         max_slice_s = math.inf if virtual else 0.002
         floor = clock.now()
@@ -379,8 +379,8 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
                 if now >= deadline:
                     return None
                 target = min(self._next_event_time(), deadline, now + max_slice_s)
-            if virtual:
-                clock.advance_to(target)  # type: ignore[attr-defined]
+            if virtual is not None:
+                virtual.advance_to(target)
             else:
                 clock.sleep(target - clock.now())
             floor = target
