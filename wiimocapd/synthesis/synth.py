@@ -56,8 +56,9 @@ class SynthResult:
     def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
         """Frame times (n,), accelerations (n, n_sensors, 3), freshness (n, n_sensors)."""
         t = np.array([f.t for f in self.frames])
-        a = np.stack([f.accel_g for f in self.frames]) if self.frames else np.zeros((0, 8, 3))
-        fr = np.stack([f.fresh for f in self.frames]) if self.frames else np.zeros((0, 8), bool)
+        n = self.f_true_g.shape[1]  # the layout's sensors
+        a = np.stack([f.accel_g for f in self.frames]) if self.frames else np.zeros((0, n, 3))
+        fr = np.stack([f.fresh for f in self.frames]) if self.frames else np.zeros((0, n), bool)
         return t, a, fr
 
 
