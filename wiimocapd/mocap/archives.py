@@ -216,7 +216,7 @@ class _BoundedTarInfo(tarfile.TarInfo):
         if self.type in self._EXTENDED and self.size > _MAX_TAR_HEADER_BYTES:
             raise tarfile.ReadError(f"an extended header of {self.size:,} bytes "
                                     f"(limit {_MAX_TAR_HEADER_BYTES:,})")
-        return super()._proc_member(tarfile_)  # type: ignore[misc]
+        return super()._proc_member(tarfile_)  # type: ignore[misc, unused-ignore]  # private API
 
 
 def _unpack_tar(path: Path, kind: str, writer: _ClipWriter, report: Progress,

@@ -129,7 +129,7 @@ def save_model(
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **payload)  # type: ignore[arg-type]
+            np.savez_compressed(fh, **payload)  # type: ignore[arg-type, unused-ignore]  # numpy-version stubs
         # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask)
         # so e.g. the daemon's unprivileged user can read a model installed by root
         umask = os.umask(0)
