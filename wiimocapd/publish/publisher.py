@@ -5,8 +5,13 @@ subscriber's queue is full, libzmq drops that subscriber's messages and the othe
 (zmq_socket(3), "ZMQ_PUB ... Action in mute state: Drop"). We also send with ``NOBLOCK`` and
 count ``zmq.Again``, so nothing a client does can stall the pipeline.
 
+Nothing a peer sends is held without a bound (:mod:`wiimocapd.publish.guard`): frames over
+``ZMQ_MAXMSGSIZE`` drop the peer, a :class:`~wiimocapd.publish.guard.PeerGuard` caps connections
+and what each may send, and the subscriptions read here are bounded per call and in number.
+
 pyzmq sockets are not thread-safe: the thread that first publishes owns the socket, and
-``close()`` must come from it too. Wire format: :mod:`wiimocapd.publish.wire`.
+``close()`` must come from it too (:class:`~wiimocapd.publish.sender.PublisherThread` runs one
+in a thread of its own). Wire format: :mod:`wiimocapd.publish.wire`.
 """
 
 from __future__ import annotations
@@ -24,10 +29,19 @@ import zmq
 
 from wiimocapd.errors import ConfigError
 from wiimocapd.publish import wire
+from wiimocapd.publish.guard import DEFAULT_MAX_PEERS, MAX_INBOUND_MESSAGE, PeerGuard
 
 DEFAULT_ENDPOINT: Final = "tcp://127.0.0.1:5556"
 _LOCAL_NAMES: Final = frozenset({"localhost", "lo"})
 _TCP_RE: Final = re.compile(r"tcp://(?P<host>\[[^\]]*\]|[^:/\[\]]+):(?P<port>\*|!|\d{1,5})")
+#: Subscription messages read per :meth:`ZmqPublisher.poll_subscriptions` call (the rest wait
+#: for the next call: a flood never holds the caller).
+MAX_SUBSCRIPTIONS_PER_POLL: Final = 256
+#: Distinct subscriptions the socket may hold. Every useful one is a prefix of a topic (24 of
+#: them); past this many the guard cuts the peer that has sent the most.
+MAX_TOPICS: Final = 1024
+#: Inbound queue of an XPUB socket (subscription messages waiting to enter libzmq's trie).
+XPUB_RCVHWM: Final = 64
 
 
 def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
@@ -58,6 +72,13 @@ def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
         f"{endpoint!r} is not a loopback address; set publish.allow_remote = true "
         "(and consider CURVE, docs/wire-format.md) to serve other hosts"
     )
+
+
+def is_remote_endpoint(endpoint: str) -> bool:
+    """True for a tcp endpoint on an interface other hosts can reach (``*``, ``0.0.0.0``, a LAN
+    address or name)."""
+    m = _TCP_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
+    return m is not None and not _is_loopback(m["host"])
 
 
 def _is_loopback(host: str) -> bool:
@@ -148,6 +169,8 @@ class ZmqPublisher:
         Use an XPUB socket (same delivery as PUB) so that subscriptions can be seen: the daemon
         uses it to wait for a first subscriber (:meth:`wait_for_subscriber`) and to count
         subscription events. Subscription messages are read by :meth:`poll_subscriptions`.
+    max_subscribers : int
+        Live tcp/ipc connections accepted; more are shut down at once (``publish.max_subscribers``).
     """
 
     def __init__(
@@ -161,6 +184,7 @@ class ZmqPublisher:
         allow_remote: bool = False,
         context: zmq.Context[Any] | None = None,
         xpub: bool = False,
+        max_subscribers: int = DEFAULT_MAX_PEERS,
     ) -> None:
         if isinstance(endpoints, str):
             endpoints = [endpoints]
@@ -169,6 +193,8 @@ class ZmqPublisher:
             problems.append("no endpoints given")
         if sndhwm < 1:
             problems.append(f"sndhwm: expected >= 1, got {sndhwm}")
+        if max_subscribers < 1:
+            problems.append(f"max_subscribers: expected >= 1, got {max_subscribers}")
         if curve_client_keys is not None and curve_secret_key is None:
             problems.append("curve_client_keys needs curve_secret_key")
         if problems:
@@ -177,27 +203,109 @@ class ZmqPublisher:
         self.dropped = 0
         self.subscribes = 0
         """Subscribe events seen by :meth:`poll_subscriptions` (XPUB only; first per topic)."""
+        self.topics: set[bytes] = set()
+        """Distinct subscriptions the socket holds (XPUB only), at most ``4 * MAX_TOPICS`` kept."""
+        self.allow_remote = allow_remote
+        self.max_subscribers = max_subscribers
         self._owner: int | None = None
         self._own_context = context is None
         self._context = zmq.Context() if context is None else context
         self._auth: Any = None
+        self._guard: PeerGuard | None = None
         self._xpub = xpub
         self._socket = self._context.socket(zmq.XPUB if xpub else zmq.PUB)
+        self._bound: dict[str, str] = {}
         try:
             self._socket.setsockopt(zmq.LINGER, int(linger_s * 1000))
             self._socket.setsockopt(zmq.SNDHWM, sndhwm)
+            self._socket.setsockopt(zmq.MAXMSGSIZE, MAX_INBOUND_MESSAGE)
+            if xpub:
+                self._socket.setsockopt(zmq.RCVHWM, XPUB_RCVHWM)
             if any("[" in e for e in endpoints):
                 self._socket.setsockopt(zmq.IPV6, 1)
             if curve_secret_key is not None:
                 self._setup_curve(curve_secret_key, curve_client_keys)
-            self.endpoints: list[str] = []
-            """Endpoints actually bound, with ephemeral ports resolved."""
             for e in endpoints:
-                self._socket.bind(e)
-                self.endpoints.append(self._socket.getsockopt_string(zmq.LAST_ENDPOINT))
+                self._bind(e)
         except zmq.ZMQError as err:
             self._teardown()
             raise ConfigError(f"publish: cannot bind {list(endpoints)}: {err}") from err
+
+    @property
+    def endpoints(self) -> list[str]:
+        """Endpoints actually bound, with ephemeral ports resolved."""
+        return list(self._bound.values())
+
+    @property
+    def configured_endpoints(self) -> list[str]:
+        """The endpoints as given (``tcp://127.0.0.1:*`` stays so), in bind order."""
+        return list(self._bound)
+
+    def _bind(self, endpoint: str) -> None:
+        """Bind one endpoint; a guard starts with the first tcp or ipc one."""
+        if self._guard is None and not endpoint.startswith("inproc://"):
+            self._guard = PeerGuard(self._socket, max_peers=self.max_subscribers)
+        self._socket.bind(endpoint)
+        self._bound[endpoint] = self._socket.getsockopt_string(zmq.LAST_ENDPOINT)
+
+    def rebind(self, endpoints: Sequence[str], *, allow_remote: bool | None = None) -> None:
+        """Bind the endpoints that are new and unbind the ones no longer listed; the others, and
+        their subscribers, are untouched (no gap). ConfigError if a new one fails (then nothing
+        has changed)."""
+        self._claim()
+        allow = self.allow_remote if allow_remote is None else allow_remote
+        wanted = list(dict.fromkeys(endpoints))
+        problems = [p for e in wanted if (p := check_endpoint(e, allow_remote=allow))]
+        if not wanted:
+            problems.append("no endpoints given")
+        if problems:
+            raise ConfigError("; ".join(problems))
+        added = [e for e in wanted if e not in self._bound]
+        removed = [e for e in self._bound if e not in wanted]
+        done: list[str] = []
+        try:
+            if any("[" in e for e in added):
+                self._socket.setsockopt(zmq.IPV6, 1)
+            for e in added:
+                self._bind(e)
+                done.append(e)
+        except zmq.ZMQError as err:
+            for e in done:
+                self._socket.unbind(self._bound.pop(e))
+            raise ConfigError(f"publish: cannot bind {added}: {err}") from err
+        for e in removed:
+            try:
+                self._socket.unbind(self._bound.pop(e))
+            except zmq.ZMQError:
+                pass
+        self._bound = {e: self._bound[e] for e in wanted}
+        self.allow_remote = allow
+
+    def set_sndhwm(self, sndhwm: int) -> None:
+        """Change the per-subscriber queue; libzmq applies it to the connected pipes as well."""
+        self._claim()
+        if sndhwm < 1:
+            raise ConfigError(f"sndhwm: expected >= 1, got {sndhwm}")
+        self._socket.setsockopt(zmq.SNDHWM, sndhwm)
+
+    def set_max_subscribers(self, n: int) -> None:
+        """Change the connection cap (connections over it are not cut; new ones are refused)."""
+        self._claim()
+        if n < 1:
+            raise ConfigError(f"max_subscribers: expected >= 1, got {n}")
+        self.max_subscribers = n
+        if self._guard is not None:
+            self._guard.max_peers = n
+
+    @property
+    def subscribers(self) -> int:
+        """Live tcp/ipc connections (0 without a guard, e.g. inproc only)."""
+        return 0 if self._guard is None else self._guard.peers
+
+    @property
+    def guard_cuts(self) -> dict[str, int]:
+        """Connections the guard shut down, by reason."""
+        return {} if self._guard is None else dict(self._guard.cuts)
 
     def _setup_curve(
         self, secret: str | bytes, client_keys: Iterable[str | bytes] | None
@@ -225,10 +333,23 @@ class ZmqPublisher:
         elif self._owner != me:
             raise RuntimeError("ZmqPublisher used from a second thread; pyzmq sockets are not")
 
+    @property
+    def xpub(self) -> bool:
+        """True for an XPUB socket (subscriptions visible)."""
+        return self._xpub
+
+    @property
+    def socket(self) -> zmq.Socket[Any]:
+        """The socket itself (for a poller in the owner thread)."""
+        return self._socket
+
     def publish(self, topic: str, body: Mapping[str, Any]) -> bool:
         """Encode and send one message without blocking; False (and ``dropped += 1``) if refused."""
+        return self.send_frames(wire.encode(topic, body))
+
+    def send_frames(self, frames: list[bytes]) -> bool:
+        """Send frames made by :func:`wire.encode` without blocking; False if refused."""
         self._claim()
-        frames = wire.encode(topic, body)
         try:
             self._socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=True)
         except zmq.Again:
@@ -237,19 +358,29 @@ class ZmqPublisher:
         self.sent += 1
         return True
 
-    def poll_subscriptions(self, timeout_s: float = 0.0) -> int:
-        """Read pending XPUB subscription messages (waiting up to ``timeout_s`` for the first);
-        return how many were subscribes. Always 0 on a plain PUB socket."""
+    def poll_subscriptions(self, timeout_s: float = 0.0,
+                           max_messages: int = MAX_SUBSCRIPTIONS_PER_POLL) -> int:
+        """Read up to ``max_messages`` pending XPUB subscription messages (waiting up to
+        ``timeout_s`` for the first); return how many were subscribes. Always 0 on a plain PUB
+        socket. Past :data:`MAX_TOPICS` distinct subscriptions the guard evicts a peer."""
         if not self._xpub:
             return 0
         self._claim()
         n = 0
         wait_ms = int(timeout_s * 1000)
-        while self._socket.poll(wait_ms, zmq.POLLIN):
+        for _ in range(max_messages):
+            if not self._socket.poll(wait_ms, zmq.POLLIN):
+                break
             wait_ms = 0
             msg = self._socket.recv(zmq.NOBLOCK)
             if msg[:1] == b"\x01":
                 n += 1
+                if len(self.topics) < 4 * MAX_TOPICS:
+                    self.topics.add(msg[1:])
+            elif msg[:1] == b"\x00":
+                self.topics.discard(msg[1:])
+        if len(self.topics) > MAX_TOPICS and self._guard is not None:
+            self._guard.evict_heaviest()
         self.subscribes += n
         return n
 
@@ -275,7 +406,9 @@ class ZmqPublisher:
         self._teardown()
 
     def _teardown(self) -> None:
-        """Release socket, authenticator and (if ours) the context."""
+        """Release guard, socket, authenticator and (if ours) the context."""
+        if self._guard is not None:
+            self._guard.stop()
         self._socket.close()
         if self._auth is not None:
             self._auth.stop()

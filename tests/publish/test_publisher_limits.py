@@ -1,0 +1,177 @@
+"""What a peer can make the publisher hold: frame size, what each peer sends, how many peers,
+how much is read per call; and rebinding that leaves an unchanged endpoint's subscribers be."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Iterator
+
+import pytest
+import zmq
+
+from wiimocapd.errors import ConfigError
+from wiimocapd.publish import wire
+from wiimocapd.publish.guard import MAX_INBOUND_MESSAGE
+from wiimocapd.publish.publisher import (
+    MAX_SUBSCRIPTIONS_PER_POLL,
+    Subscriber,
+    ZmqPublisher,
+)
+from wiimocapd.publish.sender import PublisherThread
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def status(i: int) -> dict:
+    return wire.status_message(t=float(i), controllers=[])
+
+
+@pytest.fixture
+def ctx() -> Iterator[zmq.Context]:
+    c = zmq.Context()
+    yield c
+    c.term()
+
+
+def raw_sub(ctx: zmq.Context, endpoint: str, *topics: bytes) -> zmq.Socket:
+    s = ctx.socket(zmq.SUB)
+    s.setsockopt(zmq.LINGER, 0)
+    s.setsockopt(zmq.SNDHWM, 0)
+    s.setsockopt(zmq.RECONNECT_IVL, 10_000)  # a cut peer stays cut for the test's length
+    for t in topics:
+        s.setsockopt(zmq.SUBSCRIBE, t)
+    s.connect(endpoint)
+    return s
+
+
+def pump(pub: ZmqPublisher, seconds: float) -> None:
+    """Publish and read subscriptions for a while, as the daemon's publisher thread does."""
+    end = time.monotonic() + seconds
+    i = 0
+    while time.monotonic() < end:
+        pub.publish("status", status(i))
+        pub.poll_subscriptions(0.005)
+        i += 1
+
+
+def drain(sock: zmq.Socket) -> int:
+    n = 0
+    while sock.poll(0):
+        sock.recv_multipart()
+        n += 1
+    return n
+
+
+def test_a_frame_over_the_size_limit_drops_only_that_peer(ctx: zmq.Context) -> None:
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        good = raw_sub(ctx, endpoint, b"status")
+        bad = raw_sub(ctx, endpoint, b"", b"s" * (2 * MAX_INBOUND_MESSAGE))
+        pump(pub, 1.0)
+        assert drain(good) > 10
+        assert drain(bad) == 0, "libzmq drops the peer in its decoder, before the frame is read"
+        assert not any(len(t) > MAX_INBOUND_MESSAGE for t in pub.topics)
+        good.close()
+        bad.close()
+
+
+def test_a_peer_that_sends_more_than_a_subscriber_needs_is_cut(ctx: zmq.Context) -> None:
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        good = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.3)
+        flood = raw_sub(ctx, endpoint)
+        for _ in range(20_000):  # 660 kB of distinct subscriptions
+            flood.setsockopt(zmq.SUBSCRIBE, os.urandom(32))
+        pump(pub, 1.5)
+        assert pub.guard_cuts.get("budget", 0) >= 1
+        assert len(pub.topics) < 2_000, "the cut peer's subscriptions left with it"
+        drain(good)
+        pump(pub, 0.3)
+        assert drain(good) > 5, "the others keep streaming"
+        good.close()
+        flood.close()
+
+
+def test_connections_beyond_max_subscribers_are_shut_down(ctx: zmq.Context) -> None:
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True, max_subscribers=3) as pub:
+        subs = [raw_sub(ctx, endpoint, b"status") for _ in range(8)]
+        pump(pub, 1.5)
+        served = sum(drain(s) > 0 for s in subs)
+        assert served <= 3 and pub.subscribers <= 3
+        assert pub.guard_cuts.get("max_peers", 0) >= 5
+        for s in subs:
+            s.close()
+
+
+def test_subscriptions_are_read_in_bounded_batches(ctx: zmq.Context) -> None:
+    with ZmqPublisher(["inproc://batches"], context=ctx, xpub=True) as pub:
+        sub = ctx.socket(zmq.SUB)
+        sub.connect("inproc://batches")
+        for i in range(1_000):
+            sub.setsockopt(zmq.SUBSCRIBE, f"t{i}".encode())
+        time.sleep(0.2)
+        first = pub.poll_subscriptions(0.5)
+        assert 0 < first <= MAX_SUBSCRIPTIONS_PER_POLL
+        total = first
+        while (n := pub.poll_subscriptions(0.1)) > 0:
+            assert n <= MAX_SUBSCRIPTIONS_PER_POLL
+            total += n
+        assert total == 1_000 and len(pub.topics) == 1_000
+        sub.close()
+
+
+def test_rebind_leaves_the_unchanged_endpoint_alone(ctx: zmq.Context) -> None:
+    a, b = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([a], xpub=True, sndhwm=10_000) as pub, \
+            Subscriber(a, ["status"], rcvhwm=10_000) as sa:
+        assert pub.wait_for_subscriber(5.0)
+        for i in range(50):
+            pub.publish("status", status(i))
+        pub.rebind([a, b])
+        assert pub.configured_endpoints == [a, b]
+        for i in range(50, 100):
+            pub.publish("status", status(i))
+        with Subscriber(b, ["status"]) as sb:
+            pub.rebind([b])  # a goes away; its subscriber just stops hearing
+            got_b = None
+            for i in range(100, 400):
+                pub.publish("status", status(i))
+                got_b = got_b or sb.recv(0.005)
+            assert got_b is not None
+        got = [m["t"] for _, m in sa.messages(timeout_s=0.5)]
+        assert got[:100] == [float(i) for i in range(100)], "no gap while a was kept"
+        with pytest.raises(ConfigError, match="loopback"):
+            pub.rebind(["tcp://0.0.0.0:1"])
+        assert pub.configured_endpoints == [b], "a refused rebind changes nothing"
+
+
+def test_publisher_thread_delivers_in_order_and_closes_fast(ctx: zmq.Context) -> None:
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    pt = PublisherThread(ZmqPublisher([endpoint], xpub=True, sndhwm=10_000), queue_max=5_000)
+    with Subscriber(endpoint, ["status"], rcvhwm=10_000) as sub:
+        assert pt.wait_for_subscriber(5.0)
+        t0 = time.monotonic()
+        for i in range(2_000):
+            assert pt.publish("status", status(i))
+        handoff = time.monotonic() - t0
+        got = [m["t"] for _, m in sub.messages(timeout_s=0.5)]
+    assert got == [float(i) for i in range(2_000)]
+    assert handoff < 1.0
+    t0 = time.monotonic()
+    pt.close()
+    assert time.monotonic() - t0 < 1.0
+    assert pt.publish("status", status(0)) is False and pt.dropped >= 1
+
+
+def test_publisher_thread_full_queue_refuses_instead_of_blocking() -> None:
+    pt = PublisherThread(ZmqPublisher([f"tcp://127.0.0.1:{free_port()}"]), queue_max=0)
+    assert pt.publish("status", status(0)) is False and pt.queue_refused == 1
+    pt.close()
