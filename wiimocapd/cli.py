@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import threading
 from collections.abc import Sequence
 
 from . import __version__
@@ -52,10 +54,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` without parsing it (the parser imports every command)."""
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--log-level":
+            skip = True
+        elif not arg.startswith("-"):
+            return arg
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv``, run the subcommand, and map our errors to a one-line message."""
+    args_list = sys.argv[1:] if argv is None else list(argv)
+    if _command_of(args_list) == "run" and threading.current_thread() is threading.main_thread():
+        from .signals import hold_reloads
+
+        hold_reloads()  # before the slow imports below: a SIGHUP now must not kill the daemon
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(args_list)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
@@ -63,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     configure_logging(as_json=args.log_json, level=args.log_level)
     try:
-        return int(args._run(args) or 0)
+        rc = int(args._run(args) or 0)
     except WiimocapError as err:
         print(f"wiimocapd {args.command}: error: {err}", file=sys.stderr)
         return 1
@@ -75,6 +95,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    if argv is None and args.command == "run":
+        _exit_now(rc)
+    return rc
+
+
+def _exit_now(rc: int) -> None:
+    """End the stopped daemon without the interpreter's teardown: the daemon has closed its
+    sockets and logged ``daemon_stopped``; tearing down numpy, scipy and numba then costs
+    0.3-1.5 s of CPU (more on a busy host), and a service asked to stop should be gone."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -42,7 +42,14 @@ from .capture import sources
 from .capture.link import ControllerLink
 from .capture.pipeline import LiveCapture
 from .capture.snapshot import SensorFrame, SnapshotBuffer
-from .config import Config, SlotConfig, SmoothingConfig, load_config
+from .config import (
+    DEFAULT_MODEL_PATH,
+    Config,
+    PublishConfig,
+    SlotConfig,
+    SmoothingConfig,
+    load_config,
+)
 from .errors import ModelError, WiimocapError
 from .layout import slot_layout
 from .logs import configure_logging
@@ -50,10 +57,13 @@ from .publish import wire
 from .publish.publisher import (
     SkeletonBeacon,
     ZmqPublisher,
+    is_remote_endpoint,
     load_curve_public_keys,
     load_curve_secret_key,
 )
+from .publish.sender import PublisherThread
 from .sdnotify import Notifier, watchdog_interval_s
+from .signals import held_reload_requested
 from .transports.base import MonotonicClock
 from .transports.recording import Recording, read_recording
 
@@ -69,6 +79,11 @@ NOTIFY_STATUS_PERIOD_S = 5.0
 #: A connected sensor held this many ticks or more sets the pose's wire flag ``stale`` (a lost
 #: report is common at 100 Hz reports / 60 Hz ticks; two ticks without a sample is not).
 HELD_FLAG_TICKS = 2
+#: Pose flag of the first frame after ticks were skipped (the process was paused): ``t`` jumps,
+#: ``seq`` does not.
+FLAG_TIME_JUMP = "time_jump"
+#: At most one ``time_jump`` log line per this many seconds (the others are counted in it).
+TIME_JUMP_LOG_S = 10.0
 
 
 def resolve_model_path(config: Config, cli_model: str | None) -> Path:
@@ -84,14 +99,31 @@ def resolve_model_path(config: Config, cli_model: str | None) -> Path:
     path = Path(config.model.path)
     if path.is_file():
         return path
+    if config.model.path != DEFAULT_MODEL_PATH:  # a path the user wrote: a typo is an error
+        raise ModelError(f"model.path = {str(path)!r}: model file not found{_near(path)} (the "
+                         f"bundled model stands in only while model.path is left at its "
+                         f"default, {DEFAULT_MODEL_PATH})")
     if config.model.fallback_to_bundled:
         bundled = bundled_model_path()
         if bundled is not None:
-            log.info("model_fallback", missing=str(path), bundled=str(bundled))
+            log.info("model_fallback", missing=str(path), bundled=str(bundled),
+                     hint="train a model and install it there (README: Train)")
             return bundled
         raise ModelError(f"{path}: model file not found, and no bundled model "
                          f"({BUNDLED_MODEL_NAME}) to fall back to")
     raise ModelError(f"{path}: model file not found (model.fallback_to_bundled = false)")
+
+
+def _near(path: Path) -> str:
+    """``"; did you mean X?"`` for a file beside ``path`` with a similar name, else ""."""
+    import difflib
+
+    try:
+        names = [p.name for p in path.parent.iterdir() if p.is_file()][:1000]
+    except OSError:
+        return ""
+    close = difflib.get_close_matches(path.name, names, n=1)
+    return f"; did you mean {str(path.parent / close[0])!r}?" if close else ""
 
 
 # ---------------------------------------------------------------------------------- the model
@@ -384,33 +416,68 @@ class StatusTracker:
 # ----------------------------------------------------------------------------------- metrics
 
 
+class Histogram:
+    """Counts of durations in fixed log-spaced bins (1 µs .. 100 s, 2.3 % apart): percentiles
+    of a whole run in constant memory (HdrHistogram's idea). A percentile is the geometric
+    middle of its bin, within 1.2 % of the value; values outside the range land in the end bins."""
+
+    LO_S: float = 1e-6
+    DECADES: int = 8
+    PER_DECADE: int = 100
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.DECADES * self.PER_DECADE, dtype=np.int64)
+        self.n = 0
+        self.max = 0.0
+
+    def add(self, seconds: float) -> None:
+        """Count one duration (negative and NaN count as the lowest bin)."""
+        x = seconds / self.LO_S
+        i = int(math.log10(x) * self.PER_DECADE) if x > 1.0 else 0
+        self.counts[min(i, len(self.counts) - 1)] += 1
+        self.n += 1
+        if seconds > self.max:
+            self.max = seconds
+
+    def percentile(self, q: float) -> float | None:
+        """The ``q``-th percentile in seconds (None when empty)."""
+        if self.n == 0:
+            return None
+        rank = max(1, math.ceil(q / 100.0 * self.n))
+        i = int(np.searchsorted(np.cumsum(self.counts), rank))
+        return self.LO_S * 10.0 ** ((i + 0.5) / self.PER_DECADE)
+
+
 @dataclass
 class Metrics:
-    """What the daemon measures about itself (``daemon_stats`` log line, sd_notify STATUS)."""
+    """What the daemon measures about itself (``daemon_stats`` log line, sd_notify STATUS):
+    percentiles over the whole run, in fixed memory (a service runs for months)."""
 
     frames: int = 0
-    latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
-    tick_interval_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
-    step_s: deque[float] = field(default_factory=lambda: deque(maxlen=200_000))
+    latency_s: Histogram = field(default_factory=Histogram)
+    jitter_s: Histogram = field(default_factory=Histogram)
+    """|tick interval - tick period|"""
+    step_s: Histogram = field(default_factory=Histogram)
     reloads: int = 0
+    time_jumps: int = 0
     started_mono: float = field(default_factory=time.monotonic)
 
-    def summary(self, rate_hz: float) -> dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
         """Percentiles in ms (None when nothing measured)."""
 
-        def pct(xs: deque[float], q: float, scale: float = 1000.0) -> float | None:
-            return round(float(np.percentile(np.fromiter(xs, float), q)) * scale, 3) if xs \
-                else None
+        def pct(h: Histogram, q: float) -> float | None:
+            v = h.percentile(q)
+            return None if v is None else round(v * 1000.0, 3)
 
-        jitter = deque(abs(x - 1.0 / rate_hz) for x in self.tick_interval_s)
         elapsed = time.monotonic() - self.started_mono
         return {
             "frames": self.frames,
             "pose_hz": round(self.frames / elapsed, 2) if elapsed > 0 else 0.0,
             "latency_p50_ms": pct(self.latency_s, 50), "latency_p99_ms": pct(self.latency_s, 99),
-            "jitter_p50_ms": pct(jitter, 50), "jitter_p99_ms": pct(jitter, 99),
+            "jitter_p50_ms": pct(self.jitter_s, 50), "jitter_p99_ms": pct(self.jitter_s, 99),
+            "jitter_max_ms": round(self.jitter_s.max * 1000.0, 3),
             "step_p50_ms": pct(self.step_s, 50), "step_p99_ms": pct(self.step_s, 99),
-            "reloads": self.reloads,
+            "reloads": self.reloads, "time_jumps": self.time_jumps,
         }
 
 
@@ -433,6 +500,8 @@ class _Reload:
 
     config: Config | None = None
     fitted: FittedModel | None = None
+    publisher: PublisherThread | None = None
+    """A new publisher (the CURVE keys changed), or None to keep the running one."""
     error: str | None = None
 
 
@@ -478,7 +547,7 @@ class Daemon:
         self.status = StatusTracker(config.controllers.slots)
         self.beacon = SkeletonBeacon(1.0)
         self.seq = 0
-        self.publisher: ZmqPublisher | None = None
+        self.publisher: PublisherThread | None = None
         self.stop_event = threading.Event()
         self.stop_reason = ""
         self._reload_requested = threading.Event()
@@ -487,6 +556,8 @@ class Daemon:
         self._pending_lock = threading.Lock()
         self._bad_flags: set[str] = set()
         self._last_quat: np.ndarray | None = None
+        self._curve: tuple[str | None, list[str] | None] = (None, None)
+        self._jump_logged = (-math.inf, 0)
         self.model_errors = 0
 
     # -- control (any thread, signal handlers) -------------------------------------------------
@@ -500,33 +571,91 @@ class Daemon:
         self._reload_requested.set()
 
     def install_signal_handlers(self) -> None:
-        """SIGTERM/SIGINT stop, SIGHUP reloads (main thread only; handlers just set flags)."""
+        """SIGTERM/SIGINT stop, SIGHUP reloads (main thread only; handlers just set flags).
+        A SIGHUP that arrived while starting (:func:`wiimocapd.signals.hold_reloads`) becomes
+        a reload now."""
         signal.signal(signal.SIGTERM, lambda *_: self.request_stop("SIGTERM"))
         signal.signal(signal.SIGINT, lambda *_: self.request_stop("SIGINT"))
         signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
+        if held_reload_requested():
+            log.info("reload_requested_during_start")
+            self.request_reload()
 
     # -- publisher -------------------------------------------------------------------------------
-    def _open_publisher(self, config: Config) -> ZmqPublisher:
-        pc = config.publish
+    def _open_publisher(self, pc: PublishConfig) -> PublisherThread:
+        """Bind ``pc``'s endpoints (errors here, in the caller) and start the publisher thread."""
         secret = load_curve_secret_key(pc.curve_secret_key_file) \
             if pc.curve_secret_key_file else None
         clients = load_curve_public_keys(pc.curve_client_keys_file) \
             if pc.curve_client_keys_file else None
         pub = ZmqPublisher(pc.endpoints, sndhwm=pc.sndhwm, allow_remote=pc.allow_remote,
                            curve_secret_key=secret, curve_client_keys=clients,
-                           context=self.context, xpub=True)
+                           context=self.context, xpub=True, max_subscribers=pc.max_subscribers)
+        self._curve = (secret, clients)
         log.info("publisher_bound", endpoints=pub.endpoints, sndhwm=pc.sndhwm,
-                 curve=secret is not None)
-        return pub
+                 curve=secret is not None, max_subscribers=pc.max_subscribers)
+        _warn_if_open(pc, secret is not None)
+        return PublisherThread(pub)
+
+    def _reconfigure_publisher(self, new: Config, result: _Reload) -> Config:
+        """Apply a changed ``[publish]`` (reload thread). Endpoints, ``sndhwm``,
+        ``max_subscribers`` and ``allow_remote`` change on the running socket, so subscribers
+        of an endpoint that stays keep streaming without a gap; other CURVE keys need a new
+        socket (every subscriber reconnects). On failure the old ``[publish]`` stays."""
+        old, pc = self.config.publish, new.publish
+        pub = self.publisher
+        assert pub is not None
+        try:
+            secret = load_curve_secret_key(pc.curve_secret_key_file) \
+                if pc.curve_secret_key_file else None
+            clients = load_curve_public_keys(pc.curve_client_keys_file) \
+                if pc.curve_client_keys_file else None
+            if (secret, clients) != self._curve:
+                log.warning("publisher_rebuilt", reason="CURVE keys changed",
+                            effect="every subscriber reconnects")
+                pub.close()
+                try:
+                    result.publisher = self._open_publisher(pc)
+                except WiimocapError:
+                    result.publisher = self._open_publisher(old)
+                    raise
+                return new
+            if pc == old:
+                return new
+            pub.rebind(pc.endpoints, allow_remote=pc.allow_remote)
+            if pc.sndhwm != old.sndhwm:
+                pub.set_sndhwm(pc.sndhwm)
+            if pc.max_subscribers != old.max_subscribers:
+                pub.set_max_subscribers(pc.max_subscribers)
+            log.info("publisher_rebound", endpoints=pub.endpoints, sndhwm=pc.sndhwm,
+                     max_subscribers=pc.max_subscribers)
+            _warn_if_open(pc, secret is not None)
+            return new
+        except WiimocapError as err:
+            log.error("rebind_failed", error=str(err), kept=list(old.endpoints))
+            return dataclasses.replace(new, publish=old)
 
     # -- reload (background thread) ------------------------------------------------------------
     def _reload_worker(self) -> None:
+        """Everything slow or fallible of a reload, off the tick thread: read and check the
+        config and model, build and run the new estimator once, rebind the publisher. The
+        tick thread then only swaps references (:meth:`_apply`)."""
         self.notifier.reloading()
         result = _Reload()
         try:
             if self.reload_fn is None:
                 raise WiimocapError("no reload source (not started from the command line)")
-            result.config, result.fitted = self.reload_fn()
+            config, fitted = self.reload_fn()
+            old = self.config
+            ignored = [name for name in ("controllers", "capture")
+                       if getattr(config, name) != getattr(old, name)]
+            if ignored:  # links and the tick rate are built once; changing them needs a restart
+                log.warning("reload_needs_restart", sections=ignored)
+                config = dataclasses.replace(config, controllers=old.controllers,
+                                             capture=old.capture)
+            fitted.estimator = ready_stream(fitted, config)
+            result.config = self._reconfigure_publisher(config, result)
+            result.fitted = fitted
         except WiimocapError as err:
             result.error = str(err)
         except Exception as err:  # a reload must never take the stream down
@@ -547,33 +676,25 @@ class Daemon:
         if pending is None:
             return
         self._reload_thread = None
+        if pending.publisher is not None:
+            self.publisher = pending.publisher
         if pending.error is not None:
             log.error("reload_failed", error=pending.error, kept=str(self.fitted.path))
             self.notifier.ready(f"reload failed: {pending.error}"[:200])
             return
         assert pending.config is not None and pending.fitted is not None
-        self._apply(pending.config, pending.fitted)
+        try:
+            self._apply(pending.config, pending.fitted)
+        except Exception as err:  # never end the daemon on a reload: keep what runs
+            log.exception("reload_failed", error=f"{type(err).__name__}: {err}",
+                          kept=str(self.fitted.path))
+            self.notifier.ready(f"reload failed: {type(err).__name__}: {err}"[:200])
 
     def _apply(self, new: Config, fitted: FittedModel) -> None:
-        """Swap in a reloaded config and model (tick thread, between two frames)."""
-        old = self.config
-        ignored = [name for name in ("controllers", "capture")
-                   if getattr(new, name) != getattr(old, name)]
-        if ignored:  # links and the tick rate are built once; changing them needs a restart
-            log.warning("reload_needs_restart", sections=ignored)
-            new = dataclasses.replace(new, controllers=old.controllers, capture=old.capture)
-        if new.publish != old.publish:
-            assert self.publisher is not None
-            self.publisher.close()
-            try:
-                self.publisher = self._open_publisher(new)
-            except WiimocapError as err:
-                log.error("rebind_failed", error=str(err), endpoints=list(old.publish.endpoints))
-                self.publisher = self._open_publisher(old)
-                new = dataclasses.replace(new, publish=old.publish)
-        if new.logging != old.logging:
+        """Swap in a reloaded config and a model whose estimator is built (tick thread,
+        between two frames)."""
+        if new.logging != self.config.logging:
             configure_logging(as_json=new.logging.json, level=new.logging.level)
-        fitted.estimator = fitted.new_stream(new)
         self.fitted = fitted
         self.config = new
         self.metrics.reloads += 1
@@ -583,7 +704,7 @@ class Daemon:
         self.notifier.ready(self._status_text())
 
     # -- the tick --------------------------------------------------------------------------------
-    def _pose_body(self, frame: SensorFrame, t_pub: float) -> dict[str, Any]:
+    def _pose_body(self, frame: SensorFrame, t_pub: float, jumped: bool) -> dict[str, Any]:
         fitted = self.fitted
         available = frame_availability(frame.connected, frame.ticks_since_fresh)
         perm = fitted.perm
@@ -598,7 +719,7 @@ class Daemon:
             quat = self._last_quat if self._last_quat is not None else \
                 np.tile([1.0, 0.0, 0.0, 0.0], (len(fitted.skeleton["joints"]), 1))
             step = _FailedStep(quat)
-        self.metrics.step_s.append(self.clock() - t0)
+        self.metrics.step_s.add(self.clock() - t0)
         flags = []
         for f in step.flags:
             if wire._FLAG_RE.fullmatch(f):
@@ -609,6 +730,8 @@ class Daemon:
         held = frame.connected & (frame.ticks_since_fresh >= HELD_FLAG_TICKS)
         if held.any() and "stale" not in flags:
             flags.append("stale")
+        if jumped:
+            flags.append(FLAG_TIME_JUMP)
         missing = [n for n, ok in zip(self.names, available, strict=True) if not ok]
         blend = step.blend
         return wire.pose_message(
@@ -617,8 +740,28 @@ class Daemon:
             blend=None if blend is None else [(int(c), float(w)) for c, w in blend],
             missing=missing, flags=flags)
 
+    def _time_jumped(self, t: float, last_t: float | None) -> bool:
+        """True when frame time ``t`` skipped ticks since ``last_t`` (the process was paused,
+        or a replay jumped); logged, at most one line per :data:`TIME_JUMP_LOG_S`."""
+        period = 1.0 / self.config.capture.rate_hz
+        if last_t is None or t - last_t <= 1.5 * period:
+            return False
+        self.metrics.time_jumps += 1
+        now = self.clock()
+        last_line, since = self._jump_logged
+        if now - last_line >= TIME_JUMP_LOG_S:
+            log.warning("time_jump", seq=self.seq, jump_s=round(t - last_t, 4),
+                        skipped_ticks=round((t - last_t) / period) - 1,
+                        jumps_since_last_line=since + 1,
+                        hint="the process was paused (SIGSTOP, suspend, VM) or starved of CPU;"
+                             " the stream resumes on the current tick")
+            self._jump_logged = (now, 0)
+        else:
+            self._jump_logged = (last_line, since + 1)
+        return True
+
     def _status_text(self) -> str:
-        m = self.metrics.summary(self.config.capture.rate_hz)
+        m = self.metrics.summary()
         n = sum(1 for lk in self.source.links if lk.connected)
         lat = f", latency p50 {m['latency_p50_ms']:.1f} ms" if m["latency_p50_ms"] else ""
         return (f"{self.source.kind}: {m['pose_hz']:.1f} poses/s, seq {self.seq}, "
@@ -626,14 +769,17 @@ class Daemon:
 
     def run(self) -> int:
         """The tick loop (call from the thread that should own the socket). Returns 0."""
-        self.fitted.estimator = self.fitted.new_stream(self.config)
-        self.publisher = self._open_publisher(self.config)
+        if self.fitted.estimator is None:
+            self.fitted.estimator = ready_stream(self.fitted, self.config)
+        self.publisher = self._open_publisher(self.config.publish)
         watchdog_s = watchdog_interval_s()
         next_watchdog = self.clock()
         next_notify = self.clock() + NOTIFY_STATUS_PERIOD_S
         next_stats = self.clock() + STATS_WINDOW_S
         next_status_t: float | None = None
         last_tick: float | None = None
+        last_t: float | None = None
+        period = 1.0 / self.config.capture.rate_hz
         ready = False
         try:
             if self.wait_subscriber_s > 0:
@@ -651,28 +797,34 @@ class Daemon:
                     break
                 now = self.clock()
                 if last_tick is not None:
-                    self.metrics.tick_interval_s.append(now - last_tick)
+                    self.metrics.jitter_s.add(abs(now - last_tick - period))
                 last_tick = now
                 self._maybe_reload()
                 pub = self.publisher
                 assert pub is not None
-                pub.poll_subscriptions()
+                if pub.failed is not None:
+                    self.stop_reason = "publisher_failed"
+                    raise WiimocapError(f"publisher thread failed: {pub.failed}")
+                jumped = self._time_jumped(frame.t, last_t)
+                last_t = frame.t
                 version = self.fitted.joints_version
+                wait = not self.source.monotonic  # a replay's tick has no deadline
                 if self.beacon.due(frame.t, version):
-                    pub.publish(wire.TOPIC_SKELETON, self.fitted.skeleton)
+                    pub.publish(wire.TOPIC_SKELETON, self.fitted.skeleton, wait=wait)
                 if next_status_t is None or frame.t >= next_status_t or frame.t < \
                         next_status_t - 2 * STATUS_PERIOD_S:
                     next_status_t = frame.t + STATUS_PERIOD_S
                     pub.publish(wire.TOPIC_STATUS, wire.status_message(
-                        t=frame.t, controllers=self.status.rows(frame.t, self.source.links)))
-                body = self._pose_body(frame, time.time())
-                pub.publish(wire.TOPIC_POSE, body)
+                        t=frame.t, controllers=self.status.rows(frame.t, self.source.links)),
+                        wait=wait)
+                body = self._pose_body(frame, time.time(), jumped)
+                pub.publish(wire.TOPIC_POSE, body, wait=wait)
                 pub.publish(wire.TOPIC_SENSORS, wire.sensors_message(
                     seq=self.seq, t=frame.t, names=self.names, accel_g=frame.accel_g,
-                    fresh=frame.fresh, ticks_since_fresh=frame.ticks_since_fresh))
+                    fresh=frame.fresh, ticks_since_fresh=frame.ticks_since_fresh), wait=wait)
                 done = self.clock()
                 if self.source.monotonic and frame.t_newest is not None:
-                    self.metrics.latency_s.append(done - frame.t_newest)
+                    self.metrics.latency_s.add(done - frame.t_newest)
                 self.seq += 1
                 self.metrics.frames += 1
                 if not ready:
@@ -696,10 +848,11 @@ class Daemon:
         finally:
             self.notifier.stopping()
             self.source.close()
-            summary = self.metrics.summary(self.config.capture.rate_hz)
+            summary = self.metrics.summary()
             if self.publisher is not None:
-                summary.update(sent=self.publisher.sent, send_refused=self.publisher.dropped)
                 self.publisher.close()
+                summary.update(sent=self.publisher.sent, send_refused=self.publisher.dropped,
+                               subscribers_dropped=sum(self.publisher.guard_cuts.values()))
             log.info("daemon_stopped", reason=self.stop_reason or "error", seq=self.seq,
                      **summary)
         return 0
@@ -711,7 +864,35 @@ class Daemon:
             log.info("controller_stats", slot=lk.slot, state=st.state,
                      reports_per_s=round(st.reports_per_s, 1), reports=st.reports,
                      losses=st.losses, battery=st.battery)
-        log.info("daemon_stats", seq=self.seq, **self.metrics.summary(self.config.capture.rate_hz))
+        pub = self.publisher
+        extra = {} if pub is None else {"subscribers": pub.subscribers,
+                                        "subscribers_dropped": sum(pub.guard_cuts.values())}
+        log.info("daemon_stats", seq=self.seq, **self.metrics.summary(), **extra)
+
+
+def _warn_if_open(pc: PublishConfig, curve: bool) -> None:
+    """One warning when the stream is served beyond this host without encryption."""
+    remote = [e for e in pc.endpoints if is_remote_endpoint(e)]
+    if remote and not curve:
+        log.warning("publish_unencrypted_remote", endpoints=remote,
+                    keys=["publish.allow_remote", "publish.curve_secret_key_file"],
+                    hint="anyone who can reach these interfaces can read the stream; set "
+                         "publish.curve_secret_key_file (docs/wire-format.md, CURVE)")
+
+
+def ready_stream(fitted: FittedModel, config: Config) -> Any:
+    """Build ``fitted``'s estimator for ``config`` and step it once on a neutral frame (every
+    array allocated, compiled code loaded), then reset it: what the tick thread swaps in costs
+    it nothing new. ModelError if the model cannot stream."""
+    try:
+        estimator = fitted.new_stream(config)
+        n = len(fitted.perm)
+        estimator.step(np.zeros((n, 3)), np.ones(n, dtype=bool))
+        estimator.reset()
+    except (MemoryError, ValueError, IndexError, TypeError, FloatingPointError) as err:
+        raise ModelError(f"{fitted.path}: the model cannot stream ({type(err).__name__}: "
+                         f"{err})") from err
+    return estimator
 
 
 # ------------------------------------------------------------------------------- entry point
@@ -731,6 +912,7 @@ def run_daemon(*, config_path: str | None, overrides: Mapping[str, Any], spec: S
         configure_logging(as_json=config.logging.json, level=config.logging.level)
     names = config.controllers.sensor_names
     fitted = load_fitted_model(config, cli_model, names)  # refuse a bad model before any I/O
+    fitted.estimator = ready_stream(fitted, config)
     source = open_source(spec, config)
 
     def reload() -> tuple[Config, FittedModel]:

@@ -11,11 +11,14 @@ Two drivers share the links, sessions and snapshot buffer:
 
 from __future__ import annotations
 
+import math
 import threading
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import structlog
 
 from ..errors import EndOfRecording, TransportError
 from ..transports.base import Clock, MonotonicClock, TimedReport
@@ -23,6 +26,7 @@ from .link import ControllerLink
 from .snapshot import SensorFrame, SnapshotBuffer
 
 DEFAULT_RATE_HZ = 60.0
+log = structlog.get_logger("wiimocapd.capture")
 
 
 @dataclass(frozen=True)
@@ -38,7 +42,8 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
                  rate_hz: float = DEFAULT_RATE_HZ, t_begin: float = 0.0,
                  t_end: float | None = None, device_clocks: Sequence[Clock | None] | None = None,
                  pace: Clock | None = None, speed: float = 1.0,
-                 scan_interval_s: float = 1.0) -> Iterator[SensorFrame]:
+                 scan_interval_s: float = 1.0, max_gap_s: float | None = None
+                 ) -> Iterator[SensorFrame]:
     """Yield one frame per ``1/rate_hz`` of timeline time from ``t_begin``.
 
     Links that hold a transport (replay or simulated) start their session at ``t_begin``; a link
@@ -56,6 +61,11 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
     pace : Clock, optional
         Sleep on this clock so ticks come out at ``speed`` times real time; None = as fast as
         possible.
+    max_gap_s : float, optional
+        Replays: when no controller has a report for longer than this, the timeline jumps to
+        the tick before the next report (logged; the frames' ``t`` shows the jump), so a
+        recording's work is bounded by its reports (a corrupt timestamp 11 days on would
+        otherwise be 57 million frames). None: never.
     """
     n = len(links)
     clocks: list[Clock | None] = list(device_clocks) if device_clocks is not None else [None] * n
@@ -104,6 +114,12 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
             assert report is not None
             links[best].poll(report.t)
             links[best].handle(report)
+        skip_to = None
+        if max_gap_s is not None:
+            ahead = [r.t for i, r in enumerate(pending) if r is not None and not finished[i]]
+            if ahead and all(r is not None or finished[i] or links[i].transport is None
+                             for i, r in enumerate(pending)) and min(ahead) - tick > max_gap_s:
+                skip_to = math.ceil((min(ahead) - t_begin) / period - 1e-9) - 1
         for clock in clocks:
             # a virtual device clock is only moved by reads: keep a disconnected device in step
             # with the timeline, so it comes back (reconnect) at the right time
@@ -117,6 +133,12 @@ def run_timeline(links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
             else:
                 link.poll(tick)
         yield buffer.take(tick)
+        if skip_to is not None and skip_to > k:
+            log.info("replay_gap_skipped", from_t=round(tick, 6),
+                     to_t=round(t_begin + (skip_to + 1) * period, 6),
+                     gap_s=round((skip_to - k) * period, 3))
+            wall0 -= (skip_to - k) * period / speed
+            k = skip_to
         if t_end is None and all(finished[i] or links[i].opener is None and
                                  links[i].transport is None for i in range(n)):
             return
@@ -127,11 +149,17 @@ class LiveCapture:
 
     The tick loop runs in the caller's thread: :meth:`frames` yields each frame as soon as
     it is taken, so the consumer (model worker, ``capture --jsonl``) sees it without a queue.
+    A tick more than one period late (the process was paused: SIGSTOP, a VM or laptop
+    suspend, a long GC) is taken once, at once, and the ticks it missed are skipped: the
+    stream resumes on the current tick instead of catching up in a burst; ``skipped_ticks``
+    counts them and the frame's ``t`` shows the jump. ``tick_lateness_s`` keeps the lateness of
+    the last ``lateness_window`` ticks.
     """
 
     def __init__(self, links: Sequence[ControllerLink], buffer: SnapshotBuffer, *,
                  rate_hz: float = DEFAULT_RATE_HZ, clock: Clock | None = None,
-                 read_timeout_s: float = 0.05, scan_interval_s: float = 1.0) -> None:
+                 read_timeout_s: float = 0.05, scan_interval_s: float = 1.0,
+                 lateness_window: int = 3600) -> None:
         self.links = list(links)
         self.buffer = buffer
         self.rate_hz = rate_hz
@@ -141,7 +169,8 @@ class LiveCapture:
         self.stop_event = threading.Event()
         self.threads: list[threading.Thread] = []
         self.errors: list[BaseException] = []
-        self.tick_lateness_s: list[float] = []
+        self.tick_lateness_s: deque[float] = deque(maxlen=lateness_window)
+        self.skipped_ticks = 0
 
     def _reader(self, link: ControllerLink) -> None:
         try:
@@ -192,8 +221,12 @@ class LiveCapture:
                 self.clock.sleep(due - self.clock.now())
                 woke = self.clock.now()
                 self.tick_lateness_s.append(woke - due)
-                if len(self.tick_lateness_s) > 100_000:
-                    del self.tick_lateness_s[:50_000]
+                if woke - due > period:  # paused: this tick is the current one, skip the rest
+                    now_k = math.floor((woke - t0) / period)
+                    if t0 + (now_k + 1) * period - woke < period / 2:
+                        now_k += 1  # and keep the next tick at least half a period away
+                    self.skipped_ticks += now_k - k
+                    k = now_k
                 if on_tick is not None:
                     on_tick(woke)
                 yield self.buffer.take(woke)
