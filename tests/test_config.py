@@ -186,10 +186,36 @@ json = 1
     ("[smoothing]\ncutoff_hz = 'fast'\n", "smoothing.cutoff_hz: expected a number"),
     ("[capture]\nrate_hz = true\n", "capture.rate_hz: expected a number"),
     ("this is = not toml", "not valid TOML"),
+    # silently accepted before: NaN passed every range check (1,498 poses/s); 0 s lost every
+    # controller at once, forever
+    ("[capture]\nrate_hz = nan\n", "capture.rate_hz: expected >= 1.0 and <= 1000.0, got nan"),
+    ("[smoothing]\nbeta = nan\n", "smoothing.beta: expected >= 0.0"),
+    ("[capture]\nreconnect_after_s = 0\n", "capture.reconnect_after_s: expected >= 0.5"),
+    ("[capture]\nreconnect_after_s = 0.6\nstale_after_ms = 900\n",
+     "capture.reconnect_after_s: expected more than capture.stale_after_ms"),
+    ("[capture]\nscan_interval_s = 0.000001\n", "capture.scan_interval_s: expected >= 0.05"),
+    ("[publish]\nmax_subscribers = 0\n", "publish.max_subscribers: expected 1..1024"),
+    # a RecursionError traceback before
+    ("x = " + "[" * 5000 + "]" * 5000 + "\n", r":1: arrays or tables nested more than 32 deep"),
+    ("a = " + "{b = " * 100 + "1" + "}" * 100 + "\n", "nested more than 32 deep"),
 ])
 def test_bad_values(tmp_path: Path, text: str, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         load_config(write(tmp_path, text), {})
+
+
+def test_brackets_in_strings_and_comments_are_not_nesting(tmp_path: Path) -> None:
+    text = ('# [[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[\n[model]\npath = "/m/[' + "[" * 40
+            + ']].npz"\n[logging]\nlevel = \'\'\'info\'\'\'\n')
+    c = load_config(write(tmp_path, text), {})
+    assert c.model.path.startswith("/m/[[[") and c.logging.level == "info"
+
+
+def test_a_huge_file_is_refused_without_reading_it_all(tmp_path: Path) -> None:
+    path = tmp_path / "big.toml"
+    path.write_text("# " + "x" * (2 << 20) + "\n")
+    with pytest.raises(ConfigError, match="larger than 1024 KiB"):
+        load_config(str(path), {})
 
 
 def test_unreadable_file_is_a_config_error(tmp_path: Path) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import math
 import re
 import tomllib
 from collections.abc import Callable, Mapping
@@ -23,6 +24,12 @@ from wiimocapd.layout import DEFAULT_LAYOUT, SensorLayout, slot_layout
 from wiimocapd.publish.publisher import DEFAULT_ENDPOINT, check_endpoint
 
 DEFAULT_PATH: Final = "/etc/wiimocapd/wiimocapd.toml"
+DEFAULT_MODEL_PATH: Final = "/var/lib/wiimocapd/model.npz"
+#: A config file is a few kB; anything much larger is not one (read no further).
+MAX_CONFIG_BYTES: Final = 1 << 20
+#: Tables nested deeper than this are refused before tomllib recurses into them (a TOML
+#: config needs 3: ``[[controllers.slot]]``).
+MAX_NESTING: Final = 32
 
 LOG_LEVELS: Final = ("debug", "info", "warning", "error", "critical")
 _BDADDR_RE: Final = re.compile(r"[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}")
@@ -67,7 +74,8 @@ class ControllersConfig:
 class ModelConfig:
     """Where the trained motion model lives; the daemon falls back to the bundled one."""
 
-    path: str = "/var/lib/wiimocapd/model.npz"
+    path: str = DEFAULT_MODEL_PATH
+    """Left at its default, a missing file means the bundled model; any other path must exist."""
     fallback_to_bundled: bool = True
 
 
@@ -81,6 +89,8 @@ class PublishConfig:
     curve_client_keys_file: str | None = None
     """Allow-list of client public keys; None accepts any CURVE client (encryption only)."""
     sndhwm: int = 100
+    max_subscribers: int = 64
+    """Live connections accepted on the tcp/ipc endpoints; more are shut down at once."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +157,7 @@ def _num(lo: float, hi: float, *, lo_open: bool = False) -> Check:
     def check(x: Any) -> tuple[Any, str]:
         if isinstance(x, bool) or not isinstance(x, int | float):
             return x, f"expected a number, got {x!r}"
-        if x < lo or (lo_open and x == lo) or x > hi:
+        if not math.isfinite(x) or x < lo or (lo_open and x == lo) or x > hi:
             return x, f"expected {'>' if lo_open else '>='} {lo} and <= {hi}, got {x!r}"
         return float(x), ""
 
@@ -239,8 +249,10 @@ _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
     "capture": (CaptureConfig, {
         "rate_hz": _num(1.0, 1000.0),
         "stale_after_ms": _num(0.0, 60_000.0, lo_open=True),
-        "reconnect_after_s": _num(0.0, 3600.0),
-        "scan_interval_s": _num(0.0, 3600.0, lo_open=True),
+        # a remote is lost after this long without a report: below 0.5 s a bring-up (its
+        # calibration reads) or a short radio fade already counts as lost
+        "reconnect_after_s": _num(0.5, 3600.0),
+        "scan_interval_s": _num(0.05, 3600.0),
     }),
     "logging": (LoggingConfig, {"level": _level, "json": _json_mode}),
 }  # fmt: skip
@@ -309,7 +321,9 @@ def _publish(p: _Problems, raw: Mapping[str, Any]) -> PublishConfig:
     for i, e in enumerate(endpoints):
         if problem := check_endpoint(e, allow_remote=allow_remote):
             p.add(f"publish.endpoints[{i}]", problem)
-    if len(set(endpoints)) != len(endpoints):
+    if not all(isinstance(e, str) for e in endpoints):
+        endpoints = [DEFAULT_ENDPOINT]  # reported above
+    elif len(set(endpoints)) != len(endpoints):
         p.add("publish.endpoints", "lists an endpoint twice")
     key_file, problem = _opt_path(raw.get("curve_secret_key_file"))
     if problem:
@@ -322,12 +336,18 @@ def _publish(p: _Problems, raw: Mapping[str, Any]) -> PublishConfig:
     sndhwm, problem = _int(1, 1_000_000)(raw.get("sndhwm", 100))
     if problem:
         p.add("publish.sndhwm", problem)
+        sndhwm = 100
+    max_subscribers, problem = _int(1, 1024)(raw.get("max_subscribers", 64))
+    if problem:
+        p.add("publish.max_subscribers", problem)
+        max_subscribers = 64
     return PublishConfig(
         endpoints=tuple(endpoints),
         allow_remote=allow_remote,
         curve_secret_key_file=key_file,
         curve_client_keys_file=clients_file,
-        sndhwm=sndhwm if not problem else 100,
+        sndhwm=sndhwm,
+        max_subscribers=max_subscribers,
     )
 
 
@@ -398,7 +418,11 @@ def parse_config(
     data: Mapping[str, Any], overrides: Mapping[str, Any] | None = None, source: str | None = None
 ) -> Config:
     """Validate an already-parsed TOML document (plus overrides) into a Config."""
-    raw: dict[str, Any] = copy.deepcopy(dict(data))
+    try:
+        raw: dict[str, Any] = copy.deepcopy(dict(data))
+    except RecursionError:
+        raise ConfigError(f"{source or 'configuration'}: nested too deeply, not a wiimocapd "
+                          f"config") from None
     _apply_overrides(raw, overrides or {})
     p = _Problems()
     names = ["controllers", "publish", *_SECTIONS]
@@ -415,6 +439,12 @@ def parse_config(
     if checked and sm.filter == "butterworth" and not sm.cutoff_hz < rate / 2:
         p.add("smoothing.cutoff_hz", f"expected below capture.rate_hz / 2 = {rate / 2:g} Hz "
               f"(Nyquist), got {sm.cutoff_hz:g}")
+    cap = config.capture
+    if not any(ln.startswith("capture.") for ln in p.lines) and \
+            not cap.reconnect_after_s > cap.stale_after_ms / 1000.0:
+        p.add("capture.reconnect_after_s", f"expected more than capture.stale_after_ms "
+              f"({cap.stale_after_ms:g} ms): a link goes stale before it is lost, "
+              f"got {cap.reconnect_after_s:g} s")
     if p.lines:
         where = source or "configuration"
         raise ConfigError(f"{where}: {len(p.lines)} problem(s):\n  " + "\n  ".join(p.lines))
@@ -428,15 +458,67 @@ def load_config(path: str | None = None, overrides: Mapping[str, Any] | None = N
     """
     file = Path(path if path is not None else DEFAULT_PATH)
     try:
-        text = file.read_text(encoding="utf-8")
+        with open(file, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         if path is not None:
             raise ConfigError(f"{file}: config file not found") from None
         return parse_config({}, overrides, source=None)
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{file}: cannot read config: {err}") from err
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{file}: larger than {MAX_CONFIG_BYTES >> 10} KiB, not a wiimocapd "
+                          f"config")
+    depth, line = _nesting(text)
+    if depth > MAX_NESTING:
+        raise ConfigError(f"{file}:{line}: arrays or tables nested more than {MAX_NESTING} "
+                          f"deep, not a wiimocapd config")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{file}: not valid TOML: {err}") from err
+    except RecursionError:  # pragma: no cover - _nesting refuses such files first
+        raise ConfigError(f"{file}: nested too deeply, not a wiimocapd config") from None
     return parse_config(data, overrides, source=str(file))
+
+
+def _nesting(text: str) -> tuple[int, int]:
+    """The deepest nesting of a TOML text (``[``, ``{`` and the dots of a dotted key) and the
+    line it is on, strings and comments skipped; an upper bound (a ``[[table]]`` header counts
+    2) found without recursion."""
+    depth = deepest = dots = 0
+    line = deepest_line = 1
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            line += 1
+            dots = 0
+        elif c == "." and not (i and text[i - 1].isdigit()):  # a dotted key nests as deep
+            dots += 1
+            if depth + dots > deepest:
+                deepest, deepest_line = depth + dots, line
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "\"'":
+            quote = text[i:i + 3] if text[i:i + 3] in ('"""', "'''") else c
+            j = i + len(quote)
+            while j < n and not text.startswith(quote, j):
+                if text[j] == "\n":
+                    if len(quote) == 1:
+                        break  # an unterminated one-line string: tomllib will say so
+                    line += 1
+                j += 2 if text[j] == "\\" and c == '"' else 1
+            i = j + (len(quote) if text.startswith(quote, j) else 0)
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest, deepest_line = depth, line
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+    return deepest, deepest_line

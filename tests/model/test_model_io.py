@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
+import tracemalloc
 import zipfile
 from pathlib import Path
 
@@ -17,6 +19,7 @@ from wiimocapd.errors import ModelError
 from wiimocapd.model import PCA, GaussianRBF, KNNRegressor, MDLGaussianMixture
 from wiimocapd.model.io import (
     FORMAT_VERSION,
+    HASH_KEY,
     HEADER_KEY,
     load_estimator,
     load_model,
@@ -89,6 +92,7 @@ def test_save_load_model_raw(tmp_path):
     path = tmp_path / "model.bin"  # no .npz suffix is added
     save_model(path, arrays, {"format": FMT, "note": "héllo"})
     header, back = load_model(path, FMT)
+    assert re.fullmatch(r"[0-9a-f]{64}", header.pop(HASH_KEY))
     assert header == {"format": FMT, "version": FORMAT_VERSION, "note": "héllo"}
     assert set(back) == set(arrays)
     for k in arrays:
@@ -171,6 +175,7 @@ def test_header_edited_to_another_version_or_format(tmp_path, good_bytes):
     with np.load(src) as z:
         members = {k: z[k] for k in z.files}
     hdr = json.loads(members[HEADER_KEY].tobytes())
+    del hdr[HASH_KEY]  # an edited header without its hash reads as a file from before hashes
     p = tmp_path / "v.npz"
     raw_npz(p, **{**members, HEADER_KEY: header_bytes({**hdr, "version": 2})})
     with pytest.raises(ModelError, match="unsupported version 2"):
@@ -263,3 +268,91 @@ def test_zip_with_garbage_member_name(tmp_path):
         zf.writestr("__header__.npy", b"\x93NUMPY garbage")
     p.write_bytes(buf.getvalue())
     expect_model_error(p, "corrupt")
+
+
+# -- hostile archives: sizes, members, integrity -------------------------------------------------
+
+def _zip(path: Path, members: dict[str, bytes], method: int = zipfile.ZIP_DEFLATED) -> None:
+    with zipfile.ZipFile(path, "w", method) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+def _npy(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    return buf.getvalue()
+
+
+HDR = _npy(np.frombuffer(json.dumps({"format": FMT, "version": 1}).encode(), dtype=np.uint8))
+
+
+def test_a_member_that_is_not_an_npy_array_is_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    _zip(p, {"__header__.npy": HDR, "notes.txt": b"hello"})
+    expect_model_error(p, r"member 'notes.txt': expected a plain '<name>.npy' array")
+    _zip(p, {"__header__.npy": HDR, "../evil.npy": _npy(np.zeros(2))})
+    expect_model_error(p, "expected a plain")
+
+
+def test_a_zip_bomb_is_refused_before_it_is_inflated(tmp_path):
+    """A 1 GiB array of zeros deflates to ~1 MB: its .npy header gives it away first."""
+    p = tmp_path / "bomb.npz"
+    zero = np.lib.format.header_data_from_array_1_0(np.zeros(1))
+    zero["shape"] = (1 << 27,)  # 1 GiB of float64
+    head = io.BytesIO()
+    np.lib.format.write_array_header_1_0(head, zero)
+    with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("__header__.npy", HDR)
+        with zf.open("w.npy", "w", force_zip64=True) as fh:
+            fh.write(b"\x93NUMPY\x01\x00" + head.getvalue()[8:])
+            block = bytes(1 << 20)
+            for _ in range(1 << 10):
+                fh.write(block)
+    assert p.stat().st_size < 2 << 20
+    tracemalloc.start()
+    expect_model_error(p, r"arrays inflate to more than \d+ MiB .*refused before reading")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 16 << 20, f"{peak >> 20} MiB allocated to refuse it"
+
+
+def test_a_member_longer_or_shorter_than_its_header_is_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    body = _npy(np.arange(10.0))
+    _zip(p, {"__header__.npy": HDR, "a.npy": body + b"\0" * 64})
+    expect_model_error(p, "more data than its header says")
+    _zip(p, {"__header__.npy": HDR, "a.npy": body[:-16]})
+    expect_model_error(p, "truncated")
+
+
+def test_a_member_twice_or_with_a_structured_dtype_is_refused(tmp_path):
+    p = tmp_path / "m.npz"
+    with zipfile.ZipFile(p, "w") as zf:
+        zf.writestr("__header__.npy", HDR)
+        zf.writestr("a.npy", _npy(np.zeros(2)))
+        with pytest.warns(UserWarning, match="Duplicate name"):
+            zf.writestr("a.npy", _npy(np.ones(2)))
+    expect_model_error(p, "appears twice")
+    _zip(p, {"__header__.npy": HDR, "s.npy": _npy(np.zeros(2, dtype=[("a", "f8"), ("b", "i4")]))})
+    expect_model_error(p, "numeric dtype")
+
+
+def test_a_changed_array_or_header_fails_the_content_hash(tmp_path):
+    p = tmp_path / "m.npz"
+    save_model(p, {"w": np.arange(6.0).reshape(2, 3)}, {"format": FMT, "scale": 1.0})
+    header, arrays = load_model(p, FMT)
+    assert re.fullmatch(r"[0-9a-f]{64}", header[HASH_KEY])
+    with np.load(p) as z:
+        members = {k: z[k] for k in z.files}
+    q = tmp_path / "q.npz"
+    raw_npz(q, **{**members, "w": (members["w"] * 100).astype(np.int8)})  # weights edited
+    expect_model_error(q, "content hash mismatch")
+    hdr = json.loads(members[HEADER_KEY].tobytes())
+    raw_npz(q, **{**members, HEADER_KEY: header_bytes({**hdr, "scale": 1e9})})
+    expect_model_error(q, "content hash mismatch")
+    # a file written before hashes existed still loads
+    del hdr[HASH_KEY]
+    raw_npz(q, **{**members, HEADER_KEY: header_bytes(hdr)})
+    header, _ = load_model(q, FMT)
+    assert HASH_KEY not in header

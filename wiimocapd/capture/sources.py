@@ -21,13 +21,13 @@ import numpy as np
 import structlog
 
 from ..config import Config, SlotConfig, parse_config
-from ..errors import TransportError
+from ..errors import RecordingError, TransportError
 from ..transports.link_profiles import link_profile
 from ..transports.base import Clock, MonotonicClock, TimedReport, Transport, VirtualClock
 from ..transports.recording import Recording, RecordingWriter, read_recording
 from ..transports.replay import replay_transports
 from ..transports.simulated import KERNEL_DRIVERS, AccelSource, SimulatedWiimote
-from ..wiimote.identity import is_wii_remote_info
+from ..wiimote.identity import is_wii_remote, is_wii_remote_info
 from ..wiimote.session import WiimoteSession
 from .link import ControllerLink
 from .pipeline import SlotSensors, run_timeline
@@ -36,6 +36,12 @@ from .snapshot import SensorFrame, SnapshotBuffer
 log = structlog.get_logger("wiimocapd.capture")
 
 ReportHook = Callable[[int, TimedReport], None]
+
+#: A replay jumps over a stretch this long with no report from any controller (live, every
+#: controller would be lost by then: the default ``capture.reconnect_after_s``). A replay's work
+#: is then at most 120 frames per report, whatever its timestamps say.
+REPLAY_MAX_GAP_S = 2.0
+
 
 def default_config() -> Config:
     """Built-in defaults without reading /etc (replays and simulations need no system file)."""
@@ -113,15 +119,25 @@ def links_for_recording(recording: Recording, buffer: SnapshotBuffer,
     transports = replay_transports(recording, clock)
     if slot_map is None:
         sensors = {s.slot: s for s in slot_sensors(cfg, buffer.sensor_names)}
-        serials = [d.info.serial for d in recording.devices]
+        wii = [d for d in recording.devices if is_wii_remote(d.info.product_id, d.info.name)]
+        for dev in recording.devices:
+            if dev not in wii:
+                log.warning("device_ignored", device=dev.index, reason="not a Wii Remote",
+                            product_id=f"{dev.info.product_id:04x}", name=dev.info.name,
+                            where=f"{recording.path}:{dev.line}")
+        serials = [d.info.serial for d in wii]
         slot_map = {}
-        for dev, slot in zip(recording.devices, assign_slots(serials, cfg.controllers.slots),
-                             strict=True):
+        for dev, slot in zip(wii, assign_slots(serials, cfg.controllers.slots), strict=True):
             if slot is None:
                 log.warning("device_ignored", device=dev.index, reason="more devices than slots")
             else:
                 slot_map[dev.index] = sensors[slot]
     kwargs = {**session_kwargs(cfg), "reconnect_after_s": math.inf}
+    if not any(slot_map.get(d.index) is not None for d in recording.devices):
+        raise RecordingError("no Wii Remote among the recorded devices (" + ", ".join(
+            f"{d.info.vendor_id:04x}:{d.info.product_id:04x} {d.info.name!r}"
+            for d in recording.devices) + ")", recording.path,
+            recording.devices[0].line if recording.devices else 0)
     links = []
     for dev, transport in zip(recording.devices, transports, strict=True):
         ss = slot_map.get(dev.index)
@@ -148,6 +164,7 @@ def replay_run(source: str | Path | Recording, *, fast: bool = True,
                speed: float = 1.0, pace: Clock | None = None) -> CaptureRun:
     """Build the replay pipeline of a recording (see :func:`capture_recording`)."""
     recording = source if isinstance(source, Recording) else read_recording(source)
+    recording.check_replayable()
     cfg = config or default_config()
     buffer = (SnapshotBuffer.of_layout(cfg.controllers.layout) if sensor_names is None
               else SnapshotBuffer(tuple(sensor_names)))
@@ -155,7 +172,7 @@ def replay_run(source: str | Path | Recording, *, fast: bool = True,
     if not fast and pace is None:
         pace = MonotonicClock()
     frames = run_timeline(links, buffer, rate_hz=cfg.capture.rate_hz,
-                          pace=None if fast else pace, speed=speed)
+                          pace=None if fast else pace, speed=speed, max_gap_s=REPLAY_MAX_GAP_S)
     return CaptureRun(links, buffer, frames, recording)
 
 

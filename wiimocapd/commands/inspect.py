@@ -35,16 +35,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 @dataclass
 class _Samples:
-    """Calibrated samples of one sensor, for the statistics."""
+    """Running statistics of one sensor's calibrated samples, in constant memory: samples are
+    folded in chunks (Chan et al.'s pairwise update of mean and squared deviations)."""
 
-    values: list[tuple[float, float, float]] = field(default_factory=list)
+    chunk: list[tuple[float, float, float]] = field(default_factory=list)
+    n: int = 0
+    mean: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    m2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    lo: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
+    hi: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
+
+    def add(self, v: tuple[float, float, float]) -> None:
+        self.chunk.append(v)
+        if len(self.chunk) >= 4096:
+            self._fold()
+
+    def _fold(self) -> None:
+        if not self.chunk:
+            return
+        a = np.asarray(self.chunk, dtype=np.float64)
+        self.chunk.clear()
+        nb, mb = len(a), a.mean(0)
+        m2b = ((a - mb) ** 2).sum(0)
+        n = self.n + nb
+        delta = mb - self.mean
+        self.mean = self.mean + delta * (nb / n)
+        self.m2 = self.m2 + m2b + delta ** 2 * (self.n * nb / n)
+        self.n = n
+        self.lo, self.hi = np.minimum(self.lo, a.min(0)), np.maximum(self.hi, a.max(0))
 
     def summary(self) -> dict[str, Any] | None:
-        if not self.values:
+        self._fold()
+        if not self.n:
             return None
-        a = np.asarray(self.values)
-        return {"n": len(a), "mean": _r(a.mean(0)), "std": _r(a.std(0)), "min": _r(a.min(0)),
-                "max": _r(a.max(0))}
+        return {"n": self.n, "mean": _r(self.mean), "std": _r(np.sqrt(self.m2 / self.n)),
+                "min": _r(self.lo), "max": _r(self.hi)}
 
 
 def _r(v: np.ndarray, nd: int = 4) -> list[float]:
@@ -61,24 +86,36 @@ def _calibration(cal: AccelCalibration | None) -> dict[str, Any] | None:
 def inspect_device(recording: Recording, dev: RecordedDevice) -> dict[str, Any]:
     """Everything ``inspect`` reports about one device, as a JSON-ready dict."""
     info = dev.info
-    events = list(recording.events_of(dev.index))
     out: dict[str, Any] = {
         "index": dev.index, "name": info.name, "bus": info.bus,
         "vendor_id": f"{info.vendor_id:04x}", "product_id": f"{info.product_id:04x}",
-        "address": info.serial or None, "phys": dev.phys or None, "n_reports": len(events),
+        "address": info.serial or None, "phys": dev.phys or None,
     }
+    # one pass, constant memory: a recording may be an hour of reports
     by_id: dict[int, int] = {}
-    for e in events:
+    n_reports = n_data = 0
+    first = last = data_first = data_last = math.nan
+    gap_max, gap_at = -1.0, math.nan
+    for e in recording.events_of(dev.index):
         by_id[e.data[0]] = by_id.get(e.data[0], 0) + 1
+        if n_reports:
+            if e.t - last > gap_max:
+                gap_max, gap_at = e.t - last, last
+        else:
+            first = e.t
+        last = e.t
+        n_reports += 1
+        if e.data[0] >= DATA_REPORT_MIN_ID:
+            data_first = e.t if not n_data else data_first
+            data_last = e.t
+            n_data += 1
+    out["n_reports"] = n_reports
     out["reports_by_id"] = {f"0x{k:02x}": v for k, v in sorted(by_id.items())}
-    times = [e.t for e in events]
-    data_times = [e.t for e in events if e.data[0] >= DATA_REPORT_MIN_ID]
-    out["duration_s"] = round(times[-1] - times[0], 6) if times else 0.0
-    span = data_times[-1] - data_times[0] if len(data_times) > 1 else 0.0
-    out["data_rate_hz"] = round((len(data_times) - 1) / span, 2) if span > 0 else 0.0
-    gaps = np.diff(times) if len(times) > 1 else np.zeros(0)
-    out["longest_gap_ms"] = round(float(gaps.max()) * 1000, 3) if gaps.size else 0.0
-    out["longest_gap_at_s"] = round(times[int(gaps.argmax())], 6) if gaps.size else None
+    out["duration_s"] = round(last - first, 6) if n_reports else 0.0
+    span = data_last - data_first if n_data > 1 else 0.0
+    out["data_rate_hz"] = round((n_data - 1) / span, 2) if span > 0 else 0.0
+    out["longest_gap_ms"] = round(gap_max * 1000, 3) if n_reports > 1 else 0.0
+    out["longest_gap_at_s"] = round(gap_at, 6) if n_reports > 1 else None
 
     try:
         session = ses.WiimoteSession(0, product_id=info.product_id, name=info.name,
@@ -88,12 +125,12 @@ def inspect_device(recording: Recording, dev: RecordedDevice) -> dict[str, Any]:
         return out
     samples = {"remote": _Samples(), "nunchuk": _Samples()}
     reply_errors: dict[str, int] = {}
-    session.start(times[0] if times else 0.0)
-    for e in events:
+    session.start(first if n_reports else 0.0)
+    for e in recording.events_of(dev.index):
         session.poll(e.t)
         for ev in session.receive(e.data, e.t):
             if isinstance(ev, ses.AccelSample):
-                samples[ev.sensor].values.append(ev.accel_g)
+                samples[ev.sensor].add(ev.accel_g)
             elif isinstance(ev, ses.ReplyError):
                 reply_errors[ev.reason] = reply_errors.get(ev.reason, 0) + 1
         session.outgoing()  # a recording cannot be answered: drop what the session would send

@@ -48,6 +48,11 @@ MODEL_VERSION = 1
 #: A sensor whose value has been held (repeated, no fresh sample) for more than this many 60 Hz
 #: ticks (0.25 s) counts as unavailable to the model.
 MAX_HELD_TICKS = 15
+#: The longest sensor history a model may ask for (10 s at 60 Hz; the default model uses 30
+#: frames). The live estimator's buffers grow with its square (pooled lags), so a file must
+#: not choose it freely.
+MAX_LAG_FRAMES = 600
+MAX_LAGS = 64
 
 
 def frame_availability(connected: NDArray[np.bool_], ticks_since_fresh: NDArray[np.integer],
@@ -322,6 +327,12 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
         return ModelError(f"{name}: {msg}")
 
     try:
+        lags = header["lags"]
+        if not isinstance(lags, list) or not 1 <= len(lags) <= MAX_LAGS or not all(
+                isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_LAG_FRAMES
+                for v in lags):
+            raise bad(f"lags: expected 1..{MAX_LAGS} frame offsets in 0..{MAX_LAG_FRAMES}, "
+                      f"got {str(lags)[:80]}")
         method = header["method"]
         if method not in METHODS:
             raise bad(f"unknown method {method!r}; this wiimocapd knows {', '.join(METHODS)}")
@@ -364,14 +375,21 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
                 raise bad(f"smoothing {key}: expected a cutoff below Nyquist "
                           f"({model.rate_hz / 2:g} Hz) or 0 (none), got {hz:g}")
         model.skeleton()
-        # a dry run: shapes inside the method must agree with the joint set
+        # a dry run: shapes inside the method must agree with the joint set, and the live
+        # estimator (its window buffers, the compiled step) must build and step
         q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")
         if q.shape != (2, nj, 4) or not np.isfinite(q).all():
             raise bad("the method's output does not match the joint set")
+        live = model.stream()
+        for _ in range(2):
+            step = live.step(np.zeros((model.n_sensors, 3)), np.ones(model.n_sensors, bool))
+        if step.quat.shape != (nj, 4) or not np.isfinite(step.quat).all():
+            raise bad("the live estimator's output does not match the joint set")
     except ModelError as err:
         if str(err).startswith(name):
             raise
         raise bad(str(err)) from err
-    except (KeyError, TypeError, ValueError, IndexError) as err:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, ArithmeticError,
+            MemoryError, RecursionError, np.linalg.LinAlgError) as err:
         raise bad(f"inconsistent model file ({type(err).__name__}: {err})") from err
     return model

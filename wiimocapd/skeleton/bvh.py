@@ -26,7 +26,6 @@ import io
 import os
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import IO
 
 import numpy as np
@@ -46,6 +45,11 @@ __all__ = [
 
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _CANONICAL = {c.lower(): c for c in CHANNEL_NAMES}
+#: Largest BVH file read (an hour at 120 Hz of a 70-channel skeleton is ~200 MB).
+MAX_BVH_BYTES = 512 << 20
+#: ``Frame Time:`` outside this range is not a frame rate (1 MHz .. one frame a minute).
+MIN_FRAME_TIME_S = 1e-6
+MAX_FRAME_TIME_S = 60.0
 _FRAMES_RE = re.compile(r"^Frames\s*:\s*(\S*)\s*$", re.IGNORECASE)
 _FTIME_RE = re.compile(r"^Frame\s+Time\s*:\s*(\S*)\s*$", re.IGNORECASE)
 
@@ -299,7 +303,7 @@ def _parse_motion(
     try:
         n_frames = int(m.group(1))
     except ValueError:
-        raise BVHError(f"bad frame count {m.group(1)!r}", path, line) from None
+        raise BVHError(f"bad frame count {m.group(1)[:20]!r}", path, line) from None
     if n_frames < 0:
         raise BVHError(f"bad frame count {m.group(1)!r}", path, line)
     text, line = next_nonblank("'Frame Time:'")
@@ -309,48 +313,55 @@ def _parse_motion(
     try:
         frame_time = float(m.group(1))
     except ValueError:
-        raise BVHError(f"bad frame time {m.group(1)!r}", path, line) from None
+        raise BVHError(f"bad frame time {m.group(1)[:20]!r}", path, line) from None
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise BVHError(f"frame time must be positive, got {m.group(1)!r}", path, line)
+    if not MIN_FRAME_TIME_S <= frame_time <= MAX_FRAME_TIME_S:
+        raise BVHError(f"frame time {m.group(1)} s is not a frame rate (expected "
+                       f"{MIN_FRAME_TIME_S:g}..{MAX_FRAME_TIME_S:g} s)", path, line)
 
-    tokens: list[str] = []
+    # row by row into the array: a list of every value as text would cost ~8x the file
+    values = np.empty((0, n_channels)) if n_frames == 0 else None
+    rows: list[NDArray[np.float64]] = []
     row_lines: list[int] = []
     for k in range(i, n):
         parts = lines[k].split()
         if not parts:
             continue
+        r = len(row_lines) + 1
         if len(parts) != n_channels:
-            raise BVHError(
-                f"motion row {len(row_lines) + 1} has {len(parts)} values, expected {n_channels}",
-                path,
-                first_line + k,
-            )
+            raise BVHError(f"motion row {r} has {len(parts)} values, expected {n_channels}",
+                           path, first_line + k)
         row_lines.append(first_line + k)
-        tokens.extend(parts)
+        if r > n_frames:  # counted for the message below, not kept
+            continue
+        try:
+            row = np.array(parts, dtype=np.float64)
+        except ValueError:
+            bad = next(tok for tok in parts if not _is_float(tok))
+            raise BVHError(f"bad number {bad[:20]!r} in motion row {r}", path,
+                           first_line + k) from None
+        if not np.isfinite(row).all():
+            bad = parts[int(np.flatnonzero(~np.isfinite(row))[0])]
+            raise BVHError(f"non-finite value {bad[:20]!r} in motion row {r}", path,
+                           first_line + k)
+        rows.append(row)
     if len(row_lines) != n_frames:
         at = row_lines[-1] if row_lines else first_line + n - 1
         raise BVHError(
             f"'Frames: {n_frames}' but the file has {len(row_lines)} motion rows", path, at
         )
+    if values is None:
+        values = np.stack(rows)
+    return frame_time, values
+
+
+def _is_float(tok: str) -> bool:
     try:
-        values = np.array(tokens, dtype=np.float64)
+        float(tok)
     except ValueError:
-        for r, start in enumerate(range(0, len(tokens), max(n_channels, 1))):
-            for tok in tokens[start : start + n_channels]:
-                try:
-                    float(tok)
-                except ValueError:
-                    raise BVHError(
-                        f"bad number {tok!r} in motion row {r + 1}", path, row_lines[r]
-                    ) from None
-        raise  # pragma: no cover - numpy and float() disagree
-    if values.size and not np.all(np.isfinite(values)):
-        bad = int(np.flatnonzero(~np.isfinite(values))[0])
-        r = bad // n_channels
-        raise BVHError(
-            f"non-finite value {tokens[bad]!r} in motion row {r + 1}", path, row_lines[r]
-        )
-    return frame_time, values.reshape(n_frames, n_channels)
+        return False
+    return True
 
 
 def parse_bvh(text: str, path: str = "<bvh>") -> BVHClip:
@@ -403,7 +414,10 @@ def read_bvh(path: str | os.PathLike[str]) -> BVHClip:
     -------
     BVHClip
     """
-    raw = Path(path).read_bytes()
+    with open(path, "rb") as fh:
+        raw = fh.read(MAX_BVH_BYTES + 1)
+    if len(raw) > MAX_BVH_BYTES:
+        raise BVHError(f"larger than {MAX_BVH_BYTES >> 20} MiB: split the clip", os.fspath(path), 0)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

@@ -27,6 +27,13 @@ from ..skeleton.jointset import (
 from ..skeleton.kinematics import Skeleton, forward_kinematics, load_motion, resample
 
 RATE_HZ = 60.0
+#: A take is motion capture: at least 10 frames a second (resampling slower clips to 60 Hz
+#: would invent most of the motion, and multiplies the work by up to 3600 for a small file) ...
+MAX_TAKE_FRAME_TIME_S = 0.1
+#: ... lasting at most an hour (synthesis costs ~0.2 s and ~1 MB per second of take) ...
+MAX_TAKE_S = 3600.0
+#: ... and at least this many frames at 60 Hz (the sensor physics differentiates twice).
+MIN_TAKE_FRAMES = 4
 
 
 def units_to_metres(skeleton: Skeleton) -> float:
@@ -96,13 +103,27 @@ def load_take(path: str | os.PathLike[str], rate_hz: float = RATE_HZ,
     path = Path(path)
     motion = load_motion(path)
     joint_map = detect_joint_map(motion.skeleton, jointset)
-    if motion.n_frames < 2:
-        raise BVHError("a take needs at least 2 frames", str(path), 0)
+    ft = motion.frame_time_s
+    if ft > MAX_TAKE_FRAME_TIME_S:
+        raise BVHError(f"Frame Time {ft:g} s: a take needs motion capture at "
+                       f"{1 / MAX_TAKE_FRAME_TIME_S:g} frames/s or more", str(path), 0)
+    duration = (motion.n_frames - 1) * ft
+    if duration > MAX_TAKE_S:
+        raise BVHError(f"the clip lasts {duration:.0f} s, more than a take may "
+                       f"({MAX_TAKE_S:.0f} s): split it", str(path), 0)
+    if motion.n_frames < 2 or duration * rate_hz + 1 < MIN_TAKE_FRAMES:
+        raise BVHError(f"{motion.n_frames} frame(s) over {duration:.3f} s: a take needs at "
+                       f"least {MIN_TAKE_FRAMES} frames at {rate_hz:g} Hz", str(path), 0)
     motion60 = resample(motion, rate_hz)
     pose = extract_pose(motion60, joint_map)
     trans = motion.translations() if motion.local_translations is not None else None
     src_offsets = trans.mean(axis=0) if trans is not None else None
     sk = skeleton_for_jointset(motion.skeleton, joint_map, src_offsets)
+    bones = np.linalg.norm(sk.offsets, axis=1)
+    if not np.isfinite(bones).all() or np.count_nonzero(bones > 1e-9) < len(bones) // 2:
+        raise BVHError(f"most bones have zero length ({np.count_nonzero(bones <= 1e-9)} of "
+                       f"{len(bones)} joints at their parent: OFFSET 0 0 0?), so there are no "
+                       f"limbs to put the sensors on", str(path), 0)
     scale = units_to_metres(sk)
     sk = Skeleton(sk.names, sk.parents, sk.offsets * scale, sk.rest_rotations,
                   tuple(None if e is None else e * scale for e in sk.end_sites))

@@ -27,6 +27,8 @@ from ..skeleton.jointset import JOINTS_18, Pose
 from ..skeleton.kinematics import Skeleton
 
 DATABASE_FORMAT = "wiimocapd.database"
+#: Decompressed size a database may have (the 2,586 clips of mocap-large: ~1.2 GB).
+DATABASE_MAX_BYTES = 64 << 30
 RATE_HZ = 60.0
 #: Synthesised recordings start this long before the take (its first pose held), so the
 #: controllers' bring-up (~50 ms) is over and every take frame has fresh sensor data.
@@ -127,7 +129,8 @@ class Database:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Database:
         """Read a database written by :meth:`save`; a bad file raises ModelError."""
-        header, arrays = load_model(path, DATABASE_FORMAT)
+        # databases of many clips are large; the loader still holds them to 100x the file
+        header, arrays = load_model(path, DATABASE_FORMAT, max_bytes=DATABASE_MAX_BYTES)
         try:
             js = header["jointset"]
             sk = Skeleton(tuple(js["joints"]), tuple(js["parents"]),

@@ -13,17 +13,22 @@ A file holds one header per device and then timestamped input reports::
 This is what ``hidtools.hidraw.HidrawDevice.dump`` writes and ``hidtools.cli.replay.HIDReplay``
 reads (both read in hid-tools 0.12). hid-tools' replay reads every header in a first pass and the
 events in a second one, so ``D:`` switches among events are fine for it.
+
+Events are kept packed (:class:`EventTable`, ~40 bytes per report instead of ~300 as objects):
+an hour of four remotes is 1.4 million lines, and a recording must not cost several times its
+size in memory. A line is read at most :data:`MAX_LINE_CHARS` characters long.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Iterator
+from array import array
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import TextIO
+from typing import TextIO, overload
 
 from wiimocapd.errors import RecordingError
 from wiimocapd.transports.base import DeviceInfo
@@ -51,9 +56,19 @@ WIIMOTE_RDESC: bytes = (
 _SERIAL_COMMENT = "uniq: "
 
 _HEX_BYTE = re.compile(r"[0-9a-fA-F]{1,2}\Z")
-_INT = re.compile(r"[0-9]+\Z")
+_INT = re.compile(r"[0-9]{1,9}\Z")
 _HEX_INT = re.compile(r"[0-9a-fA-F]{1,8}\Z")
 _TIMESTAMP = re.compile(r"([0-9]+)\.([0-9]{6})\Z")
+#: Seconds of a timestamp: 10 digits are 300 years; more is not a time a recorder writes.
+MAX_SECONDS_DIGITS = 10
+#: Longest line read (an R: line of the largest HID descriptor, 4096 bytes, is ~12,300).
+MAX_LINE_CHARS = 64 * 1024
+#: Bytes in one report or descriptor (hidraw's HID_MAX_BUFFER_SIZE is 16 KiB).
+MAX_REPORT_BYTES = 16 * 1024
+#: ``D:`` indices a file may use.
+MAX_DEVICES = 64
+#: Reports a file may hold: 14 hours of four remotes at 100 Hz (~0.8 GB in memory).
+MAX_EVENTS = 20_000_000
 
 
 @dataclass
@@ -64,6 +79,8 @@ class RecordedDevice:
     info: DeviceInfo
     rdesc: bytes
     phys: str = ""
+    line: int = 0
+    """Line of the device's first header line (for messages about it)."""
 
 
 @dataclass
@@ -76,12 +93,78 @@ class RecordedEvent:
     line: int = 0
 
 
+class EventTable(Sequence[RecordedEvent]):
+    """Events in file order, packed in flat arrays; items are built as they are read."""
+
+    def __init__(self) -> None:
+        self._device = array("H")
+        self._t = array("d")
+        self._line = array("L")
+        self._end = array("Q")
+        self._data = bytearray()
+        self._by_device: dict[int, array[int]] | None = None
+
+    def append(self, device: int, t: float, data: bytes, line: int) -> None:
+        """Add one event at the end."""
+        self._device.append(device)
+        self._t.append(t)
+        self._line.append(line)
+        self._data += data
+        self._end.append(len(self._data))
+        self._by_device = None
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def _event(self, i: int) -> RecordedEvent:
+        start = self._end[i - 1] if i else 0
+        return RecordedEvent(self._device[i], self._t[i], bytes(self._data[start:self._end[i]]),
+                             self._line[i])
+
+    @overload
+    def __getitem__(self, i: int) -> RecordedEvent: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[RecordedEvent]: ...
+
+    def __getitem__(self, i: int | slice) -> RecordedEvent | list[RecordedEvent]:
+        if isinstance(i, slice):
+            return [self._event(k) for k in range(*i.indices(len(self)))]
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(i)
+        return self._event(i % n)
+
+    def __iter__(self) -> Iterator[RecordedEvent]:
+        return (self._event(i) for i in range(len(self)))
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, Sequence):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other, strict=True))
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def of_device(self, device: int) -> Iterator[RecordedEvent]:
+        """Events of one device, in order (an index per device, built on first use)."""
+        if self._by_device is None:
+            by: dict[int, array[int]] = {}
+            for i, d in enumerate(self._device):
+                by.setdefault(d, array("L")).append(i)
+            self._by_device = by
+        return (self._event(i) for i in self._by_device.get(device, array("L")))
+
+    def times(self) -> array[float]:
+        """Every event's time, in file order (a view on the packed column: do not modify)."""
+        return self._t
+
+
 @dataclass
 class Recording:
     """A parsed recording: devices by index order, events in file order, comment texts."""
 
     devices: list[RecordedDevice]
-    events: list[RecordedEvent]
+    events: Sequence[RecordedEvent]
     comments: list[str] = field(default_factory=list)
     path: str = "<recording>"
 
@@ -94,7 +177,23 @@ class Recording:
 
     def events_of(self, index: int) -> Iterator[RecordedEvent]:
         """Events of one device, in file (= time) order."""
+        if isinstance(self.events, EventTable):
+            return self.events.of_device(index)
         return (e for e in self.events if e.device == index)
+
+    def check_replayable(self) -> None:
+        """RecordingError unless there is something to replay: Wii Remote reports spanning
+        time. A file that is empty, only comments, or all one instant replays as 0-1 frames,
+        which is never what was meant."""
+        if not self.events:
+            raise RecordingError("no input reports (E: lines) to replay", self.path,
+                                 max(0, self.devices[-1].line if self.devices else 0))
+        first = last = self.events[0].t
+        for e in self.events:
+            first, last = min(first, e.t), max(last, e.t)
+        if last <= first:
+            raise RecordingError(f"every report is at the same time ({first:.6f} s): no time "
+                                 f"span to replay", self.path, self.events[0].line)
 
 
 @dataclass
@@ -115,14 +214,18 @@ def _parse_hex_bytes(tokens: list[str], what: str, path: str, line: int) -> byte
     """Hex tokens → bytes, naming the first bad token (hid-recorder writes 2-digit lower-case)."""
     for tok in tokens:
         if not _HEX_BYTE.match(tok):
-            raise RecordingError(f"{what} expected hex bytes, got {tok!r}", path, line)
+            raise RecordingError(f"{what} expected hex bytes, got {tok[:20]!r}", path, line)
     return bytes(int(tok, 16) for tok in tokens)
 
 
 def _parse_length(tok: str | None, what: str, path: str, line: int) -> int:
-    """A decimal length field."""
+    """A decimal length field, at most :data:`MAX_REPORT_BYTES`."""
     if tok is None or not _INT.match(tok):
-        raise RecordingError(f"{what} expected a decimal length, got {tok!r}", path, line)
+        shown = tok if tok is None else tok[:20]
+        raise RecordingError(f"{what} expected a decimal length, got {shown!r}", path, line)
+    if int(tok) > MAX_REPORT_BYTES:
+        raise RecordingError(f"{what} length {tok} is more than a HID report or descriptor "
+                             f"can be ({MAX_REPORT_BYTES})", path, line)
     return int(tok)
 
 
@@ -135,20 +238,25 @@ def parse_recording(lines: Iterable[str], path: str = "<recording>") -> Recordin
     decrease within one device (equal is fine); devices may interleave freely.
     """
     headers: dict[int, _Header] = {}
-    events: list[RecordedEvent] = []
+    events = EventTable()
     comments: list[str] = []
+    comment_chars = 0
     current = 0
     lineno = 0
     for lineno, raw_line in enumerate(lines, start=1):
         if not isinstance(raw_line, str):
             kind = type(raw_line).__name__
             raise RecordingError(f"expected a text line, got {kind}", path, lineno)
+        if len(raw_line) > MAX_LINE_CHARS:
+            raise RecordingError(f"line longer than {MAX_LINE_CHARS} characters", path, lineno)
         text = raw_line.strip()
         if not text:
             continue
         if text.startswith("#"):
             body = text[1:].strip()
-            comments.append(body)
+            comment_chars += len(body)
+            if comment_chars < MAX_LINE_CHARS * 16:  # kept for inspect; a flood is only read
+                comments.append(body)
             if body.startswith(_SERIAL_COMMENT):
                 hdr = headers.setdefault(current, _Header(line=lineno))
                 if not hdr.has_events:
@@ -163,13 +271,18 @@ def parse_recording(lines: Iterable[str], path: str = "<recording>") -> Recordin
             )
         rest = rest.strip()
         if prefix == "D":
-            if not _INT.match(rest):
-                raise RecordingError(f"D: expected a device index, got {rest!r}", path, lineno)
+            if not _INT.match(rest) or int(rest) >= MAX_DEVICES:
+                raise RecordingError(f"D: expected a device index 0..{MAX_DEVICES - 1}, got "
+                                     f"{rest[:20]!r}", path, lineno)
             current = int(rest)
             headers.setdefault(current, _Header(line=lineno))
             continue
         if prefix == "E":
-            events.append(_parse_event(rest, current, headers, path, lineno))
+            if len(events) >= MAX_EVENTS:
+                raise RecordingError(f"more than {MAX_EVENTS} reports: split the recording",
+                                     path, lineno)
+            t, data = _parse_event(rest, current, headers, path, lineno)
+            events.append(current, t, data, lineno)
             continue
         hdr = headers.setdefault(current, _Header(line=lineno))
         if hdr.has_events:
@@ -194,7 +307,7 @@ def parse_recording(lines: Iterable[str], path: str = "<recording>") -> Recordin
             serial=hdr.serial,
             path=f"replay:{path}#{index}",
         )
-        devices.append(RecordedDevice(index, info, hdr.rdesc, hdr.phys or ""))
+        devices.append(RecordedDevice(index, info, hdr.rdesc, hdr.phys or "", hdr.line))
     return Recording(devices, events, comments, path)
 
 
@@ -232,8 +345,9 @@ def _parse_header_line(
 
 def _parse_event(
     rest: str, current: int, headers: dict[int, _Header], path: str, line: int
-) -> RecordedEvent:
-    """Parse the part after ``E:``; checks the device is declared and time does not go back."""
+) -> tuple[float, bytes]:
+    """Parse the part after ``E:`` into (time, data); checks the device is declared and time
+    does not go back."""
     tokens = rest.split()
     if not tokens:
         raise RecordingError("E: expected '<sec>.<usec> <len> <hex bytes>'", path, line)
@@ -241,8 +355,11 @@ def _parse_event(
     if m is None:
         # hid-replay reads usec as an integer, so "1.5" would mean 5 µs there: insist on 6 digits
         raise RecordingError(
-            f"E: expected a timestamp <sec>.<6-digit usec>, got {tokens[0]!r}", path, line
+            f"E: expected a timestamp <sec>.<6-digit usec>, got {tokens[0][:40]!r}", path, line
         )
+    if len(m.group(1)) > MAX_SECONDS_DIGITS:
+        raise RecordingError(f"E: timestamp of {len(m.group(1))} digits before the point: not "
+                             f"a recording time (at most {MAX_SECONDS_DIGITS})", path, line)
     t = int(m.group(1)) + int(m.group(2)) / 1_000_000
     length = _parse_length(tokens[1] if len(tokens) > 1 else None, "E:", path, line)
     data = _parse_hex_bytes(tokens[2:], "E:", path, line)
@@ -266,7 +383,16 @@ def _parse_event(
         )
     hdr.has_events = True
     hdr.last_t = t
-    return RecordedEvent(current, t, data, line)
+    return t, data
+
+
+def _bounded_lines(f: TextIO) -> Iterator[str]:
+    """Lines of ``f``, none read further than :data:`MAX_LINE_CHARS` (+1, so that the parser
+    sees it is too long) however long it is in the file."""
+    while line := f.readline(MAX_LINE_CHARS + 1):
+        yield line
+        if len(line) > MAX_LINE_CHARS:
+            return
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -274,7 +400,7 @@ def read_recording(path: str | Path) -> Recording:
     name = str(path)
     try:
         with open(path, encoding="utf-8", newline=None) as f:
-            return parse_recording(f, name)
+            return parse_recording(_bounded_lines(f), name)
     except OSError as err:
         raise RecordingError(f"cannot read recording: {err.strerror or err}", name, 0) from err
     except UnicodeDecodeError as err:

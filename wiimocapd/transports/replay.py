@@ -101,10 +101,11 @@ class ReplayTransport:
 def replay_transports(
     recording: Recording, clock: Clock | None = None, t0_offset: float = 0.0
 ) -> list[ReplayTransport]:
-    """One ReplayTransport per recorded device, in device order, sharing one time origin."""
+    """One ReplayTransport per recorded device, in device order, sharing one time origin.
+    Reports are read from the recording as the replay goes (no copy of the file's events)."""
     origin = clock.now() if clock is not None else 0.0
     transports = []
     for dev in recording.devices:
-        events = [TimedReport(e.t, e.data) for e in recording.events if e.device == dev.index]
+        events = (TimedReport(e.t, e.data) for e in recording.events_of(dev.index))
         transports.append(ReplayTransport(events, dev.info, clock, t0_offset, origin=origin))
     return transports
