@@ -78,6 +78,10 @@ def test_unit_essentials() -> None:
                        ("StateDirectory", "wiimocapd"), ("ConfigurationDirectory", "wiimocapd")]:
         assert s[key] == [value], key
     assert s["RestrictAddressFamilies"] == ["AF_UNIX AF_INET AF_INET6 AF_NETLINK"]
+    # a flood from a client or a file stays inside the unit, not on the host
+    assert s["MemoryMax"] == ["1G"] and s["TasksMax"] == ["64"] and s["PrivateMounts"] == ["yes"]
+    # a death by SIGHUP (before Python runs) is restarted, not taken as a clean exit
+    assert s["RestartForceExitStatus"] == ["SIGHUP"]
     assert "@system-service" in s["SystemCallFilter"]
 
 
