@@ -1,8 +1,30 @@
 """Fixtures shared by every test directory (tests/ is on sys.path through this file)."""
 
-import pytest
+from collections.abc import Iterator
+from typing import Any
 
+import pytest
+import structlog
+
+import wiimocapd.logs
 from synthetic_db import synthetic_db
+
+
+@pytest.fixture(autouse=True)
+def _uncached_logging(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """main() configures cached loggers for production; in-process runs under capsys need them
+    re-resolved each time, or a module's logger would keep writing to an earlier test's closed
+    stderr in every later test (a refusal test followed by any test that logs outside
+    capture_logs)."""
+    original = wiimocapd.logs.configure_logging
+
+    def configure(*args: Any, **kwargs: Any) -> None:
+        kwargs["cache"] = False
+        original(*args, **kwargs)
+
+    monkeypatch.setattr(wiimocapd.logs, "configure_logging", configure)
+    yield
+    structlog.reset_defaults()
 
 
 @pytest.fixture(scope="session")

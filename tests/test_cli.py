@@ -5,35 +5,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-import structlog
 
-import wiimocapd.logs
 from wiimocapd.cli import COMMANDS, build_parser, main
 from wiimocapd.transports.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "fixtures" / "sim-4x-swing.hid"
 OURS = ("capture", "record", "inspect")
-
-
-@pytest.fixture(autouse=True)
-def _uncached_logging(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """main() configures cached loggers for production; in-process runs under capsys need them
-    re-resolved each time, or a logger would keep writing to an earlier test's closed stderr."""
-    original = wiimocapd.logs.configure_logging
-
-    def configure(*args: Any, **kwargs: Any) -> None:
-        kwargs["cache"] = False
-        original(*args, **kwargs)
-
-    monkeypatch.setattr(wiimocapd.logs, "configure_logging", configure)
-    yield
-    structlog.reset_defaults()
 
 
 def test_help_and_each_subcommand_help(capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 import tracemalloc
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -45,7 +46,7 @@ from wiimocapd.publish.publisher import Subscriber
 from wiimocapd.sdnotify import Notifier
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "fixtures" / "default-model.npz"
+MODEL = ROOT / "wiimocapd" / "data" / "default-model.npz"
 RECORDING = ROOT / "fixtures" / "sim-4x-swing.hid"
 
 
@@ -68,6 +69,32 @@ def sim_frames(config: Config, seconds: float, seed: int = 5
     links = sources.simulated_links(sims, buffer, config=config)
     return links, run_timeline(links, buffer, rate_hz=60.0, t_end=seconds,
                                device_clocks=[s.clock for s in sims])
+
+
+def open_sockets(ctx: zmq.Context, wait_s: float = 3.0) -> list[str]:
+    """The sockets of ``ctx`` still open after ``wait_s`` (closing happens in other threads)."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        left = [s for s in list(ctx._sockets) if not s.closed]
+        if not left:
+            return []
+        time.sleep(0.05)
+    return [f"{s.type!r} {s.getsockopt_string(zmq.LAST_ENDPOINT)!r}" for s in left]
+
+
+def hup_at(t_hup: float) -> Callable[[Daemon, SensorFrame], None]:
+    """A SIGHUP at frame time ``t_hup``; the frames after it wait for the reload to finish (it
+    runs in its own thread, and virtual time would otherwise outrun it)."""
+
+    def hook(d: Daemon, f: SensorFrame) -> None:
+        if abs(f.t - t_hup) < 1e-6:
+            d.request_reload()
+        elif f.t > t_hup:
+            th = d._reload_thread
+            if th is not None:
+                th.join(60)
+
+    return hook
 
 
 def run_daemon(config: Config, frames: Iterator[SensorFrame], links: list, endpoint: str,
@@ -104,10 +131,12 @@ def run_daemon(config: Config, frames: Iterator[SensorFrame], links: list, endpo
         while (msg := sub.recv(timeout_s=3.0)) is not None:
             poses.append(msg[1])
         th.join(10)
-    ctx.term()
+    leaked = open_sockets(ctx)
+    ctx.destroy(linger=0)
     assert not th.is_alive()
     if errors:
         raise errors[0]
+    assert not leaked, f"sockets the daemon left open: {leaked}"
     return poses, logs, d
 
 
@@ -131,14 +160,10 @@ def test_a_reload_to_the_lag_model_keeps_the_old_one_serving(lag_model: Path) ->
     names = config.controllers.sensor_names
     links, frames = sim_frames(config, 4.0)
 
-    def hup(d: Daemon, f: SensorFrame) -> None:
-        if abs(f.t - 1.0) < 1e-6:
-            d.request_reload()
-
     poses, logs, d = run_daemon(config, frames, links, "inproc://hostile-lag",
                                 reload=lambda: (config, load_fitted_model(config, str(lag_model),
                                                                           names)),
-                                on_frame=hup)
+                                on_frame=hup_at(1.0))
     assert [p["seq"] for p in poses] == list(range(240)), "every tick, in order"
     failed = [e for e in logs if e["event"] == "reload_failed"]
     assert len(failed) == 1 and "lags" in failed[0]["error"]
@@ -158,13 +183,9 @@ def test_an_error_while_swapping_in_a_reload_is_not_fatal(monkeypatch: pytest.Mo
 
     monkeypatch.setattr(daemon_mod, "configure_logging", broken)
 
-    def hup(d: Daemon, f: SensorFrame) -> None:
-        if abs(f.t - 1.0) < 1e-6:
-            d.request_reload()
-
     poses, logs, _ = run_daemon(config, frames, links, "inproc://hostile-apply",
                                 reload=lambda: (new, load_fitted_model(new, str(MODEL), names)),
-                                on_frame=hup)
+                                on_frame=hup_at(1.0))
     assert [p["seq"] for p in poses] == list(range(180))
     assert any(e["event"] == "reload_failed" and "renderer" in e["error"] for e in logs)
 
@@ -178,13 +199,9 @@ def test_a_publish_reload_keeps_the_unchanged_endpoint_gapless(tmp_path: Path) -
     names = config.controllers.sensor_names
     links, frames = sim_frames(config, 4.0)
 
-    def hup(d: Daemon, f: SensorFrame) -> None:
-        if abs(f.t - 1.0) < 1e-6:
-            d.request_reload()
-
     poses, logs, d = run_daemon(config, frames, links, a,
                                 reload=lambda: (new, load_fitted_model(new, str(MODEL), names)),
-                                on_frame=hup)
+                                on_frame=hup_at(1.0))
     assert [p["seq"] for p in poses] == list(range(240)), "the subscriber of a saw every pose"
     assert d.config.publish.endpoints == (a, b) and d.metrics.reloads == 1
     assert any(e["event"] == "publisher_rebound" for e in logs)
@@ -291,14 +308,19 @@ def test_a_sighup_during_start_up_is_held_and_becomes_a_reload(tmp_path: Path) -
 def test_a_mistyped_model_path_is_an_error_naming_the_key(tmp_path: Path) -> None:
     (tmp_path / "model.npz").write_bytes(MODEL.read_bytes())
     config = parse_config({"model": {"path": str(tmp_path / "modle.npz")}})
-    with pytest.raises(ModelError, match=r"model.path = .*modle.npz.*not found; did you mean "
-                                         r".*model\.npz"):
+    with pytest.raises(ModelError, match=r"model.path = .*modle.npz.: model file not found; did "
+                                         r"you mean .*/model\.npz"):
         daemon_mod.resolve_model_path(config, None)
-    # left at its default, a missing file still means the bundled model
+    # a path with nothing like it beside it (a model still to be trained): the bundled one,
+    # with a warning naming the key; left at its default, as before, an info line
     with structlog.testing.capture_logs() as logs:
+        other = parse_config({"model": {"path": str(tmp_path / "later" / "mine.npz")}})
+        assert daemon_mod.resolve_model_path(other, None) == daemon_mod.bundled_model_path()
         assert daemon_mod.resolve_model_path(parse_config({}), None) == \
             daemon_mod.bundled_model_path()
-    assert [e["event"] for e in logs] == ["model_fallback"]
+    assert [(e["event"], e["log_level"]) for e in logs] == [("model_fallback", "warning"),
+                                                          ("model_fallback", "info")]
+    assert logs[0]["key"] == "model.path"
 
 
 def test_serving_beyond_loopback_without_curve_is_warned() -> None:

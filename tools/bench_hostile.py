@@ -44,7 +44,7 @@ import numpy as np
 import zmq
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "fixtures" / "default-model.npz"
+MODEL = ROOT / "wiimocapd" / "data" / "default-model.npz"
 PROBES = ("subscription", "subscriptions", "crowd", "lag", "stop", "reload", "early-hup")
 
 

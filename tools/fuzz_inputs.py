@@ -50,7 +50,7 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = ROOT / "fixtures"
-MODEL = FIX / "default-model.npz"
+MODEL = ROOT / "wiimocapd" / "data" / "default-model.npz"
 HID = FIX / "sim-4x-swing.hid"
 DEMO_HID = FIX / "demo.hid"
 CONFIG = ROOT / "systemd" / "wiimocapd.toml"

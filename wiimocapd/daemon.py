@@ -99,15 +99,20 @@ def resolve_model_path(config: Config, cli_model: str | None) -> Path:
     path = Path(config.model.path)
     if path.is_file():
         return path
-    if config.model.path != DEFAULT_MODEL_PATH:  # a path the user wrote: a typo is an error
-        raise ModelError(f"model.path = {str(path)!r}: model file not found{_near(path)} (the "
-                         f"bundled model stands in only while model.path is left at its "
-                         f"default, {DEFAULT_MODEL_PATH})")
+    near = _near(path)
+    if near:  # a file of almost that name is there: a typo, not a model still to be trained
+        raise ModelError(f"model.path = {str(path)!r}: model file not found; did you mean "
+                         f"{near!r}?")
     if config.model.fallback_to_bundled:
         bundled = bundled_model_path()
         if bundled is not None:
-            log.info("model_fallback", missing=str(path), bundled=str(bundled),
-                     hint="train a model and install it there (README: Train)")
+            if config.model.path == DEFAULT_MODEL_PATH:
+                log.info("model_fallback", missing=str(path), bundled=str(bundled),
+                         hint="train a model and install it there (README: Train)")
+            else:  # a path someone wrote: say so where it is seen
+                log.warning("model_fallback", key="model.path", missing=str(path),
+                            bundled=str(bundled), hint="the configured model file does not "
+                            "exist; serving the bundled model instead")
             return bundled
         raise ModelError(f"{path}: model file not found, and no bundled model "
                          f"({BUNDLED_MODEL_NAME}) to fall back to")
@@ -115,15 +120,15 @@ def resolve_model_path(config: Config, cli_model: str | None) -> Path:
 
 
 def _near(path: Path) -> str:
-    """``"; did you mean X?"`` for a file beside ``path`` with a similar name, else ""."""
+    """A file beside ``path`` with a name close to its own ("" if none)."""
     import difflib
 
     try:
         names = [p.name for p in path.parent.iterdir() if p.is_file()][:1000]
     except OSError:
         return ""
-    close = difflib.get_close_matches(path.name, names, n=1)
-    return f"; did you mean {str(path.parent / close[0])!r}?" if close else ""
+    close = difflib.get_close_matches(path.name, names, n=1, cutoff=0.8)
+    return str(path.parent / close[0]) if close else ""
 
 
 # ---------------------------------------------------------------------------------- the model
@@ -848,6 +853,13 @@ class Daemon:
         finally:
             self.notifier.stopping()
             self.source.close()
+            reloading = self._reload_thread
+            if reloading is not None:  # a reload still running: let it end, drop what it built
+                reloading.join(2.0)
+                with self._pending_lock:
+                    late, self._pending = self._pending, None
+                if late is not None and late.publisher is not None:
+                    late.publisher.close()
             summary = self.metrics.summary()
             if self.publisher is not None:
                 self.publisher.close()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wiimocapd.errors import ModelError
-from wiimocapd.model.io import HEADER_KEY
+from wiimocapd.model.io import HASH_KEY, HEADER_KEY
 from wiimocapd.model.runtime import (
     PoseModel,
     StreamStep,
@@ -122,14 +122,18 @@ def test_input_shapes_checked(model):
 
 
 def _rewrite(src, dst, header_fn=None, drop=None):
+    """``src`` with its header edited and/or a member dropped, as a file from before content
+    hashes (so the loader's other checks, not the hash, have to catch the edit)."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if drop and item.filename == drop:
                 continue
-            if header_fn and item.filename == f"{HEADER_KEY}.npy":
+            if item.filename == f"{HEADER_KEY}.npy":
                 arr = np.lib.format.read_array(__import__("io").BytesIO(data))
-                hdr = header_fn(json.loads(arr.tobytes().decode()))
+                hdr = json.loads(arr.tobytes().decode())
+                hdr.pop(HASH_KEY, None)
+                hdr = header_fn(hdr) if header_fn else hdr
                 buf = __import__("io").BytesIO()
                 np.lib.format.write_array(buf, np.frombuffer(json.dumps(hdr).encode(), np.uint8))
                 data = buf.getvalue()

@@ -36,7 +36,7 @@ def status(i: int) -> dict:
 def ctx() -> Iterator[zmq.Context]:
     c = zmq.Context()
     yield c
-    c.term()
+    c.destroy(linger=0)  # closes what a failed test left open
 
 
 def raw_sub(ctx: zmq.Context, endpoint: str, *topics: bytes) -> zmq.Socket:
@@ -104,8 +104,11 @@ def test_connections_beyond_max_subscribers_are_shut_down(ctx: zmq.Context) -> N
     with ZmqPublisher([endpoint], xpub=True, max_subscribers=3) as pub:
         subs = [raw_sub(ctx, endpoint, b"status") for _ in range(8)]
         pump(pub, 1.5)
+        for s in subs:  # a cut peer may have had a message or two before the cut
+            drain(s)
+        pump(pub, 0.5)
         served = sum(drain(s) > 0 for s in subs)
-        assert served <= 3 and pub.subscribers <= 3
+        assert served == 3 and pub.subscribers == 3
         assert pub.guard_cuts.get("max_peers", 0) >= 5
         for s in subs:
             s.close()

@@ -20,9 +20,10 @@ from wiimocapd.transports.recording import (
     parse_recording,
     read_recording,
 )
+from wiimocapd.wiimote.identity import wiimote_info
 
 FIXTURE = Path(__file__).resolve().parents[2] / "fixtures" / "sim-4x-swing.hid"
-WIIMOTE = DeviceInfo(serial="00:1F:32:AA:BB:01", path="/dev/hidraw3")
+WIIMOTE = wiimote_info(serial="00:1F:32:AA:BB:01", path="/dev/hidraw3")
 KEYBOARD = DeviceInfo(name="Some Keyboard", vendor_id=0x046D, product_id=0xC31C)
 CORE = bytes.fromhex("3160408482 9f".replace(" ", ""))
 

@@ -32,11 +32,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Final
 
-import structlog
 import zmq
 from zmq.utils.monitor import parse_monitor_message
-
-log = structlog.get_logger("wiimocapd.publish")
 
 #: ``ZMQ_MAXMSGSIZE`` of the publishing socket: a subscription is 1 byte plus the topic prefix,
 #: and CURVE's INITIATE command (~300 bytes with metadata, checked against the same limit) must
@@ -243,8 +240,11 @@ class PeerGuard:
         now = self.clock()
         last, since = self._logged.get(reason, (-LOG_EVERY_S, 0))
         if now - last >= LOG_EVERY_S:
-            log.warning("subscriber_dropped", reason=reason, detail=why, peer=str(peer),
-                        dropped_since_last_line=since + 1)
+            import structlog  # here: a client importing the publisher module needs only pyzmq
+
+            structlog.get_logger("wiimocapd.publish").warning(
+                "subscriber_dropped", reason=reason, detail=why, peer=str(peer),
+                dropped_since_last_line=since + 1)
             self._logged[reason] = (now, 0)
         else:
             self._logged[reason] = (last, since + 1)
