@@ -57,7 +57,7 @@ def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
     got: list = []
     with Subscriber("inproc://faults", [""], rcvhwm=100_000, context=ctx) as sub:
         with structlog.testing.capture_logs() as logs:
-            th = threading.Thread(target=daemon.run)
+            th = threading.Thread(target=daemon.run, daemon=True)
             th.start()
             while True:
                 msg = sub.recv(timeout_s=2.0)
@@ -65,8 +65,12 @@ def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
                     break
                 got.append(msg)
             th.join(5)
-    ctx.term()
-    assert not th.is_alive()
+            stuck = th.is_alive()
+            if stuck:  # stop it, so the context can go and the test ends either way
+                daemon.request_stop("test")
+                th.join(10)
+    ctx.destroy(linger=0)
+    assert not stuck
 
     poses = [b for t, b in got if t == "pose"]
     n = round(END * 60)

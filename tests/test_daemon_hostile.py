@@ -126,14 +126,18 @@ def run_daemon(config: Config, frames: Iterator[SensorFrame], links: list, endpo
 
     with Subscriber(endpoint, ["pose"], rcvhwm=1_000_000, context=ctx) as sub, \
             structlog.testing.capture_logs() as logs:
-        th = threading.Thread(target=run)
+        th = threading.Thread(target=run, daemon=True)
         th.start()
         while (msg := sub.recv(timeout_s=3.0)) is not None:
             poses.append(msg[1])
         th.join(10)
+        stuck = th.is_alive()
+        if stuck:  # stop it, so the context can go and the test ends either way
+            d.request_stop("test")
+            th.join(10)
     leaked = open_sockets(ctx)
     ctx.destroy(linger=0)
-    assert not th.is_alive()
+    assert not stuck, "the daemon did not stop at the end of its frames"
     if errors:
         raise errors[0]
     assert not leaked, f"sockets the daemon left open: {leaked}"

@@ -1,5 +1,7 @@
 """The synchronised database: synthesised and recorded routes, file format."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -63,6 +65,22 @@ def test_corrupt_database_refused(tmp_path):
     bad.write_bytes(b"PK\x03\x04 not really")
     with pytest.raises(ModelError, match="bad.npz"):
         Database.load(bad)
+
+
+def test_a_database_whose_clip_list_is_not_clips_is_refused(tmp_path, make_synthetic_db):
+    """A clip list of strings, or frames pointing past it, is one line at load (training read
+    ``.get`` of each and failed with a traceback)."""
+    db = make_synthetic_db(n_clips=3)
+    names = dataclasses.replace(db, clips=["a", "b", "c"])
+    names.save(tmp_path / "names.npz")
+    with pytest.raises(ModelError, match=r"names\.npz: header clips: expected a list of objects"):
+        Database.load(tmp_path / "names.npz")
+    short = dataclasses.replace(db, clips=db.clips[:2])
+    short.save(tmp_path / "short.npz")
+    with pytest.raises(ModelError, match=r"short\.npz: array clip: expected indices into the 2"):
+        Database.load(tmp_path / "short.npz")
+    db.save(tmp_path / "fine.npz")
+    assert Database.load(tmp_path / "fine.npz").clips == db.clips
 
 
 def test_recorded_route_aligns_by_strikes(tmp_path):

@@ -79,7 +79,7 @@ def test_loopback_tcp_round_trip_and_subscribe_iterator() -> None:
         while t.is_alive() and time.monotonic() < deadline:
             pub.publish("skeleton", SKELETON)
             time.sleep(0.01)
-        t.join()
+        t.join(10)
     assert got == [("skeleton", SKELETON)]
 
 
@@ -163,7 +163,7 @@ def test_second_thread_is_refused(ctx: zmq.Context) -> None:
     errors: list[BaseException] = []
     t = threading.Thread(target=lambda: _catch(errors, lambda: pub.publish("pose", body(1))))
     t.start()
-    t.join()
+    t.join(10)
     pub.close()
     assert isinstance(errors[0], RuntimeError)
 

@@ -146,6 +146,13 @@ class Database:
         if (db.sensors_g.shape != (n, 3 * len(layout)) or db.quats.shape[:2] != (n, sk.n_joints)
                 or db.clip.shape != (n,)):
             raise ModelError(f"{path}: array shapes do not agree with the header")
+        if not all(isinstance(c, dict) for c in db.clips):
+            raise ModelError(f"{path}: header clips: expected a list of objects (name, source, "
+                             f"sha256 ...)")
+        if n and (not np.issubdtype(db.clip.dtype, np.integer) or db.clip.min() < 0
+                  or db.clip.max() >= len(db.clips)):
+            raise ModelError(f"{path}: array clip: expected indices into the {len(db.clips)} "
+                             f"clips of the header")
         return db
 
 
