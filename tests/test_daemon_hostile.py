@@ -229,6 +229,25 @@ def test_a_jump_in_time_is_flagged_once_and_logged() -> None:
     assert d.metrics.time_jumps == 1
 
 
+def test_a_pause_is_logged_even_right_after_a_starved_tick() -> None:
+    """A tick starved of CPU (50 ms late) starts the log's rate limit; a 2 s pause soon after
+    still gets its own line (it was only counted, and the one line said 0.05 s)."""
+    config = parse_config({"publish": {"endpoints": ["inproc://hostile-jump2"]}})
+    links, frames = sim_frames(config, 3.0)
+
+    def starved_then_paused(frames: Iterator[SensorFrame]) -> Iterator[SensorFrame]:
+        for f in frames:
+            shift = (0.05 if f.t > 0.5 + 1e-9 else 0.0) + (2.0 if f.t > 1.0 + 1e-9 else 0.0)
+            yield dataclasses.replace(f, t=f.t + shift)
+
+    poses, logs, d = run_daemon(config, starved_then_paused(frames), links,
+                                "inproc://hostile-jump2")
+    assert [p["seq"] for p in poses] == list(range(180))
+    jumps = [e["jump_s"] for e in logs if e["event"] == "time_jump"]
+    assert jumps == [pytest.approx(0.05 + 1 / 60, abs=1e-3), pytest.approx(2 + 1 / 60, abs=1e-3)]
+    assert d.metrics.time_jumps == 2
+
+
 class JumpingClock:
     """A clock whose sleep advances it exactly, except once: a 2 s pause (SIGSTOP)."""
 

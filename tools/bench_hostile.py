@@ -139,6 +139,7 @@ class Watcher:
     arrivals: list[float] = field(default_factory=list)
     seqs: list[int] = field(default_factory=list)
     ts: list[float] = field(default_factory=list)
+    t_pubs: list[float] = field(default_factory=list)
     flags: list[list[str]] = field(default_factory=list)
     versions: list[int] = field(default_factory=list)
 
@@ -169,6 +170,7 @@ class Watcher:
                 self.arrivals.append(now)
                 self.seqs.append(int(m["seq"]))
                 self.ts.append(float(m["t"]))
+                self.t_pubs.append(float(m["t_pub"]))
                 self.flags.append(list(m.get("flags", [])))
                 self.versions.append(int(m["joints_version"]))
         sub.close()
@@ -357,6 +359,13 @@ def probe_lag(workdir: Path) -> dict[str, Any]:
     }
 
 
+def most_within(times: np.ndarray, span_s: float) -> int:
+    """The most of ``times`` (in order) inside any window of ``span_s``."""
+    x = np.sort(times)
+    return int((np.searchsorted(x, x + span_s, side="right") - np.arange(len(x))).max()) \
+        if len(x) else 0
+
+
 def probe_stop(workdir: Path) -> dict[str, Any]:
     port = free_port()
     endpoint = f"tcp://127.0.0.1:{port}"
@@ -376,15 +385,20 @@ def probe_stop(workdir: Path) -> dict[str, Any]:
     stop_s = d.stop()
     w.close()
     a = np.asarray(w.arrivals)
-    after = a[a >= t_stop]
-    # most poses whose arrivals fall within 8 ms of each other, after the pause began
-    most = max((int(np.searchsorted(after, x + 0.008, side="right") - i)
-                for i, x in enumerate(after)), default=0)
+    after = a >= t_stop
+    # most poses within 8 ms of each other after the pause began: as they arrived here (this
+    # process's scheduling included), as the daemon published them (t_pub, wall clock) and
+    # by their tick (t, the daemon's capture clock)
+    most = most_within(a[after], 0.008)
+    most_pub = most_within(np.asarray(w.t_pubs)[after], 0.008)
+    most_tick = most_within(np.asarray(w.ts)[after], 0.008)
     flagged = [s for s, f in zip(w.seqs, w.flags, strict=True) if "time_jump" in f]
     return {
         "probe": "stop",
         "paused_s": round(t_cont - t_stop, 3),
         "most_poses_within_8ms_after_resume": most,
+        "most_within_8ms_by_publish_time": most_pub,
+        "most_within_8ms_by_tick_time": most_tick,
         "poses_in_first_100ms_after_resume": w.count_in(t_cont, t_cont + 0.1),
         "seq_gaps_at_watcher": w.seq_gaps(),
         "poses_flagged_time_jump": len(flagged),

@@ -82,8 +82,10 @@ HELD_FLAG_TICKS = 2
 #: Pose flag of the first frame after ticks were skipped (the process was paused): ``t`` jumps,
 #: ``seq`` does not.
 FLAG_TIME_JUMP = "time_jump"
-#: At most one ``time_jump`` log line per this many seconds (the others are counted in it).
+#: At most one ``time_jump`` log line per this many seconds (the others are counted in it) ...
 TIME_JUMP_LOG_S = 10.0
+#: ... except for a jump this long (a pause, not a starved tick): always its own line.
+TIME_JUMP_ALWAYS_LOG_S = 0.5
 
 
 def resolve_model_path(config: Config, cli_model: str | None) -> Path:
@@ -747,14 +749,15 @@ class Daemon:
 
     def _time_jumped(self, t: float, last_t: float | None) -> bool:
         """True when frame time ``t`` skipped ticks since ``last_t`` (the process was paused,
-        or a replay jumped); logged, at most one line per :data:`TIME_JUMP_LOG_S`."""
+        or a replay jumped); logged, at most one line per :data:`TIME_JUMP_LOG_S` unless the
+        jump is a pause (:data:`TIME_JUMP_ALWAYS_LOG_S`)."""
         period = 1.0 / self.config.capture.rate_hz
         if last_t is None or t - last_t <= 1.5 * period:
             return False
         self.metrics.time_jumps += 1
         now = self.clock()
         last_line, since = self._jump_logged
-        if now - last_line >= TIME_JUMP_LOG_S:
+        if now - last_line >= TIME_JUMP_LOG_S or t - last_t >= TIME_JUMP_ALWAYS_LOG_S:
             log.warning("time_jump", seq=self.seq, jump_s=round(t - last_t, 4),
                         skipped_ticks=round((t - last_t) / period) - 1,
                         jumps_since_last_line=since + 1,
