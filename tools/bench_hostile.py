@@ -72,8 +72,21 @@ def env() -> dict[str, str]:
     return e
 
 
+def set_autogroup_nice(pid: int, nice: int) -> None:
+    """With the kernel's autogroups (``/proc/sys/kernel/sched_autogroup_enabled``) processes
+    share CPU per session, and a nice value only counts inside one: the daemon runs in a session
+    of its own (as a service runs in a cgroup of its own, apart from the clients attacking it),
+    and ``--nice`` also applies to that session's share."""
+    if nice:
+        try:
+            Path(f"/proc/{pid}/autogroup").write_text(str(nice))
+        except OSError:
+            pass
+
+
 class Daemon:
-    """``wiimocapd --log-json run --simulate`` with its stderr (JSON lines) in a file."""
+    """``wiimocapd --log-json run --simulate`` with its stderr (JSON lines) in a file, in a
+    session of its own (:func:`set_autogroup_nice`)."""
 
     nice = 0
 
@@ -86,7 +99,9 @@ class Daemon:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "wiimocapd", "--log-json", "run", "--simulate", "--config",
              str(self.config_path)], cwd=ROOT, env=env(), stdout=subprocess.DEVNULL,
-            stderr=self._log, preexec_fn=(lambda: os.nice(Daemon.nice)) if Daemon.nice else None)
+            stderr=self._log, preexec_fn=(lambda: os.nice(Daemon.nice)) if Daemon.nice else None,
+            start_new_session=True)
+        set_autogroup_nice(self.proc.pid, Daemon.nice)
 
     def events(self) -> list[dict[str, Any]]:
         out = []
