@@ -4,7 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from fixture_files import MOCAP
 from wiimocapd.training.dataset import Database, build_from_bvh, build_from_recordings
 from wiimocapd.errors import ModelError

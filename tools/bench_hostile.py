@@ -99,8 +99,9 @@ class Daemon:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "wiimocapd", "--log-json", "run", "--simulate", "--config",
              str(self.config_path)], cwd=ROOT, env=env(), stdout=subprocess.DEVNULL,
-            stderr=self._log, preexec_fn=(lambda: os.nice(Daemon.nice)) if Daemon.nice else None,
-            start_new_session=True)
+            stderr=self._log, start_new_session=True)
+        if Daemon.nice:  # at once: the model load and the first frame are seconds away
+            os.setpriority(os.PRIO_PROCESS, self.proc.pid, Daemon.nice)
         set_autogroup_nice(self.proc.pid, Daemon.nice)
 
     def events(self) -> list[dict[str, Any]]:
@@ -330,6 +331,17 @@ def lag_model(path: Path) -> None:
     save_model(path, arrays, header)
 
 
+def serving(workdir: Path, endpoint: str, served: Path, name: str) -> tuple[Daemon, Watcher]:
+    """A daemon serving a copy of the bundled model at ``served``, watched for 2 s."""
+    shutil.copy(MODEL, served)
+    d = Daemon(workdir, config_text([endpoint], served), name)
+    d.wait_for("first_frame_published")
+    w = Watcher(endpoint)
+    w.wait_first()
+    time.sleep(2.0)
+    return d, w
+
+
 def probe_lag(workdir: Path) -> dict[str, Any]:
     bad = workdir / "lag.npz"
     lag_model(bad)
@@ -338,15 +350,10 @@ def probe_lag(workdir: Path) -> dict[str, Any]:
     t0 = time.monotonic()
     start = subprocess.run([sys.executable, "-m", "wiimocapd", "run", "--simulate", "--model",
                             str(bad), "--pub", endpoint, "--seconds", "5"], cwd=ROOT, env=env(),
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=120, check=False)
     start_s = time.monotonic() - t0
     served = workdir / "model.npz"
-    shutil.copy(MODEL, served)
-    d = Daemon(workdir, config_text([endpoint], served), "lag")
-    d.wait_for("first_frame_published")
-    w = Watcher(endpoint)
-    w.wait_first()
-    time.sleep(2.0)
+    d, w = serving(workdir, endpoint, served, "lag")
     shutil.copy(bad, served)
     t_hup = time.monotonic()
     d.proc.send_signal(signal.SIGHUP)
@@ -428,12 +435,7 @@ def probe_reload(workdir: Path) -> dict[str, Any]:
     port, port2 = free_port(), free_port()
     endpoint = f"tcp://127.0.0.1:{port}"
     served = workdir / "reload-model.npz"
-    shutil.copy(MODEL, served)
-    d = Daemon(workdir, config_text([endpoint], served), "reload")
-    d.wait_for("first_frame_published")
-    w = Watcher(endpoint)
-    w.wait_first()
-    time.sleep(2.0)
+    d, w = serving(workdir, endpoint, served, "reload")
     n0 = len(w.seqs)
     d.config_path.write_text(config_text([endpoint, f"tcp://127.0.0.1:{port2}"], served,
                                          "max_subscribers = 32\n"))

@@ -46,7 +46,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = ROOT / "fixtures"
@@ -714,7 +714,7 @@ def build_corpus(out: Path, n_per_kind: int, seed: int, kinds: tuple[str, ...]) 
             path = out / f"{kind}-{len(corpus):04d}-{name}.npz"
             try:
                 f(rng, dict(members), path)
-            except Exception as err:  # a mutator that cannot apply here: write its bytes raw
+            except Exception as err:  # noqa: BLE001 - a mutator that cannot apply: raw bytes
                 path.write_bytes(flip_bytes(rng, src.read_bytes()))
                 name += f"(fallback:{type(err).__name__})"
             corpus.append(Input(kind, name, path))
@@ -855,7 +855,7 @@ def run_one(inp: Input, name: str, what: list[str] | Callable[[], int], work: Pa
         except MemoryError:
             traceback.print_exc()
             rc = 97
-        except BaseException:
+        except BaseException:  # noqa: BLE001 - anything else escaping is what we count
             traceback.print_exc()
             rc = 98
         try:
@@ -935,9 +935,10 @@ def main() -> int:
         corpus = build_corpus(corpus_dir, args.n_per_kind, args.seed, kinds)
     import threading
 
-    import wiimocapd.cli  # noqa: F401 - imported once here, forked into every run
-    import wiimocapd.commands.capture  # noqa: F401
-    import wiimocapd.daemon  # noqa: F401
+    # imported once here, forked into every run
+    import wiimocapd.cli
+    import wiimocapd.commands.capture
+    import wiimocapd.daemon
     import wiimocapd.model.runtime  # noqa: F401
 
     if threading.active_count() > 1:  # a fork copies only the calling thread

@@ -443,8 +443,7 @@ class Histogram:
         i = int(math.log10(x) * self.PER_DECADE) if x > 1.0 else 0
         self.counts[min(i, len(self.counts) - 1)] += 1
         self.n += 1
-        if seconds > self.max:
-            self.max = seconds
+        self.max = max(self.max, seconds)
 
     def percentile(self, q: float) -> float | None:
         """The ``q``-th percentile in seconds (None when empty)."""
