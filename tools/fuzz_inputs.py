@@ -738,7 +738,7 @@ def make_seed_database(path: Path) -> None:
         return
     import structlog
 
-    from wiimocapd.database import build_from_bvh
+    from wiimocapd.training.dataset import build_from_bvh
 
     with structlog.testing.capture_logs():
         build_from_bvh([min(BVHS, key=lambda p: p.stat().st_size)]).save(path)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wiimocapd.errors import BVHError
-from wiimocapd.sensors.takes import load_take
+from wiimocapd.synthesis.takes import load_take
 from wiimocapd.skeleton.bvh import BVHClip, parse_bvh, read_bvh, write_bvh
 
 CLIP = Path(__file__).resolve().parents[2] / "fixtures" / "mocap" / "dataset-1_walk_normal_001.bvh"

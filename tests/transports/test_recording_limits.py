@@ -12,7 +12,7 @@ import structlog
 
 from wiimocapd.capture.sources import REPLAY_MAX_GAP_S, capture_recording, replay_run
 from wiimocapd.errors import RecordingError
-from wiimocapd.sensors.sync_take import replay_frames
+from wiimocapd.synthesis.sync_take import replay_frames
 from wiimocapd.transports.base import DeviceInfo
 from wiimocapd.transports.recording import (
     MAX_LINE_CHARS,
