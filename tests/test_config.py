@@ -235,8 +235,9 @@ def test_the_example_config_is_every_default() -> None:
     c = load_config(str(example), {})
     assert dataclasses.replace(c, source=None) == parse_config({})
     text = example.read_text()
+    assert "[[output]]" in text and 'kind = "zmq"' in text  # arrays of tables: an example
     for f in dataclasses.fields(cfg.Config):
-        if f.name not in ("source", "controllers"):
+        if f.name not in ("source", "controllers", "output"):
             assert f"[{f.name}]" in text, f.name
             for g in dataclasses.fields(getattr(c, f.name)):
                 assert g.name in text, f"{f.name}.{g.name}"

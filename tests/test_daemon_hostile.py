@@ -27,10 +27,12 @@ import structlog
 import zmq
 
 from wiimocapd import daemon as daemon_mod
+from wiimocapd.bundled import bundled_model_path
 from wiimocapd.capture import sources
 from wiimocapd.capture.pipeline import LiveCapture, run_timeline
 from wiimocapd.capture.snapshot import SensorFrame, SnapshotBuffer
 from wiimocapd.config import Config, parse_config
+from wiimocapd.daemon import core as daemon_core
 from wiimocapd.daemon import (
     FLAG_TIME_JUMP,
     Daemon,
@@ -42,6 +44,7 @@ from wiimocapd.daemon import (
 from wiimocapd.errors import ModelError
 from wiimocapd.model.io import load_model, save_model
 from wiimocapd.model.runtime import load_pose_model
+from wiimocapd.outputs.zmq import warn_if_open
 from wiimocapd.publish.publisher import Subscriber
 from wiimocapd.sdnotify import Notifier
 
@@ -185,7 +188,7 @@ def test_an_error_while_swapping_in_a_reload_is_not_fatal(monkeypatch: pytest.Mo
     def broken(**_: object) -> None:
         raise RuntimeError("renderer went away")
 
-    monkeypatch.setattr(daemon_mod, "configure_logging", broken)
+    monkeypatch.setattr(daemon_core, "configure_logging", broken)
 
     poses, logs, _ = run_daemon(config, frames, links, "inproc://hostile-apply",
                                 reload=lambda: (new, load_fitted_model(new, str(MODEL), names)),
@@ -338,9 +341,9 @@ def test_a_mistyped_model_path_is_an_error_naming_the_key(tmp_path: Path) -> Non
     # with a warning naming the key; left at its default, as before, an info line
     with structlog.testing.capture_logs() as logs:
         other = parse_config({"model": {"path": str(tmp_path / "later" / "mine.npz")}})
-        assert daemon_mod.resolve_model_path(other, None) == daemon_mod.bundled_model_path()
+        assert daemon_mod.resolve_model_path(other, None) == bundled_model_path()
         assert daemon_mod.resolve_model_path(parse_config({}), None) == \
-            daemon_mod.bundled_model_path()
+            bundled_model_path()
     assert [(e["event"], e["log_level"]) for e in logs] == [("model_fallback", "warning"),
                                                           ("model_fallback", "info")]
     assert logs[0]["key"] == "model.path"
@@ -349,8 +352,8 @@ def test_a_mistyped_model_path_is_an_error_naming_the_key(tmp_path: Path) -> Non
 def test_serving_beyond_loopback_without_curve_is_warned() -> None:
     config = parse_config({"publish": {"endpoints": ["tcp://0.0.0.0:5599"], "allow_remote": True}})
     with structlog.testing.capture_logs() as logs:
-        daemon_mod._warn_if_open(config.publish, curve=False)
-        daemon_mod._warn_if_open(config.publish, curve=True)
-        daemon_mod._warn_if_open(parse_config({}).publish, curve=False)
+        warn_if_open(config.publish, curve=False)
+        warn_if_open(config.publish, curve=True)
+        warn_if_open(parse_config({}).publish, curve=False)
     warned = [e for e in logs if e["event"] == "publish_unencrypted_remote"]
     assert len(warned) == 1 and warned[0]["endpoints"] == ["tcp://0.0.0.0:5599"]

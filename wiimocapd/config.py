@@ -3,8 +3,12 @@
 ``load_config(path, overrides)`` reads ``/etc/wiimocapd/wiimocapd.toml`` (or ``--config``),
 applies flag overrides given as dotted keys (``{"publish.endpoints": [...]}``, as python-can's
 ``load_config`` puts args over files), validates everything once and reports every bad key in a
-single :class:`ConfigError`. Pieces are then passed down (``SlotConfig`` to a reader,
-``PublishConfig`` to the publisher); nothing reads a config global.
+single :class:`ConfigError`. Pieces are then passed down (``SlotConfig`` to a reader, an
+output's settings to that output); nothing reads a config global.
+
+``[publish]`` and every ``[[output]]`` table are validated by their output's own module, found
+by kind through :mod:`wiimocapd.outputs.registry` (``[publish]`` is the ``zmq`` output), so this
+module imports no output.
 """
 
 from __future__ import annotations
@@ -14,14 +18,14 @@ import difflib
 import math
 import re
 import tomllib
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 from wiimocapd.errors import ConfigError
 from wiimocapd.layout import DEFAULT_LAYOUT, SensorLayout, slot_layout
-from wiimocapd.publish.publisher import DEFAULT_ENDPOINT, check_endpoint
+from wiimocapd.outputs.registry import parse_settings
 
 DEFAULT_PATH: Final = "/etc/wiimocapd/wiimocapd.toml"
 DEFAULT_MODEL_PATH: Final = "/var/lib/wiimocapd/model.npz"
@@ -30,6 +34,8 @@ MAX_CONFIG_BYTES: Final = 1 << 20
 #: Tables nested deeper than this are refused before tomllib recurses into them (a TOML
 #: config needs 3: ``[[controllers.slot]]``).
 MAX_NESTING: Final = 32
+#: ``[[output]]`` tables a config may hold (each is a socket and a few threads at most).
+MAX_OUTPUTS: Final = 16
 
 LOG_LEVELS: Final = ("debug", "info", "warning", "error", "critical")
 _BDADDR_RE: Final = re.compile(r"[0-9A-Fa-f]{2}(:[0-9A-Fa-f]{2}){5}")
@@ -80,17 +86,18 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
-class PublishConfig:
-    """ZeroMQ PUB endpoints and their safety switches (see docs/wire-format.md)."""
+class OutputConfig:
+    """One output: its kind, its settings (the frozen dataclass its module's
+    ``parse_settings`` made) and the key it was configured at (``publish``, ``output[0]``)."""
 
-    endpoints: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    allow_remote: bool = False
-    curve_secret_key_file: str | None = None
-    curve_client_keys_file: str | None = None
-    """Allow-list of client public keys; None accepts any CURVE client (encryption only)."""
-    sndhwm: int = 100
-    max_subscribers: int = 64
-    """Live connections accepted on the tcp/ipc endpoints; more are shut down at once."""
+    kind: str
+    settings: Any
+    key: str
+
+
+def _default_publish() -> Any:
+    """The ``zmq`` output's settings of an empty ``[publish]``: loopback, port 5556."""
+    return parse_settings("zmq", {}, lambda key, message: None, "publish")
 
 
 @dataclass(frozen=True)
@@ -136,12 +143,20 @@ class Config:
 
     controllers: ControllersConfig = field(default_factory=ControllersConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
-    publish: PublishConfig = field(default_factory=PublishConfig)
+    publish: Any = field(default_factory=_default_publish)
+    """``[publish]``: the ZeroMQ stream's settings (:class:`wiimocapd.outputs.zmq.ZmqSettings`),
+    always served."""
+    output: tuple[OutputConfig, ...] = ()
+    """``[[output]]``: the other outputs, in file order."""
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     source: str | None = None
     """The file it was read from, None for built-in defaults."""
+
+    def output_configs(self) -> tuple[OutputConfig, ...]:
+        """Every output the daemon feeds: the ``[publish]`` stream first, then ``[[output]]``."""
+        return (OutputConfig("zmq", self.publish, "publish"), *self.output)
 
 
 # ---------------------------------------------------------------------------- value checkers
@@ -237,6 +252,21 @@ def _json_mode(x: Any) -> tuple[Any, str]:
     return x, f"expected \"auto\", true or false, got {x!r}"
 
 
+#: The checkers, for the tables other modules validate (an output's settings).
+check_number, check_int, check_bool, check_path, check_optional_path, check_choice = (
+    _num, _int, _bool, _path, _opt_path, _choice)
+
+
+def unknown_keys(given: Mapping[str, Any], known: Sequence[str],
+                 problem: Callable[[str, str], None]) -> None:
+    """Report each key of ``given`` not in ``known`` through ``problem``, with a did-you-mean."""
+    for key in given:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), list(known), n=1)
+            problem(str(key), f"unknown key (did you mean {close[0]!r}?)" if close
+                    else "unknown key")
+
+
 _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
     "model": (ModelConfig, {"path": _path, "fallback_to_bundled": _bool}),
     "smoothing": (SmoothingConfig, {
@@ -273,11 +303,11 @@ class _Problems:
 
     def unknown(self, prefix: str, given: Mapping[str, Any], known: list[str]) -> None:
         """Report keys not in ``known``, with a did-you-mean hint."""
-        for key in given:
-            if key not in known:
-                close = difflib.get_close_matches(str(key), known, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                self.add(f"{prefix}{key}", f"unknown key{hint}")
+        unknown_keys(given, known, lambda key, message: self.add(f"{prefix}{key}", message))
+
+    def at(self, prefix: str) -> Callable[[str, str], None]:
+        """``problem(key, message)`` for keys inside the table at ``prefix``."""
+        return lambda key, message: self.add(f"{prefix}.{key}", message)
 
 
 def _table(p: _Problems, key: str, value: Any) -> Mapping[str, Any]:
@@ -303,52 +333,30 @@ def _section(p: _Problems, name: str, raw: Mapping[str, Any]) -> Any:
     return cls(**kwargs)
 
 
-def _publish(p: _Problems, raw: Mapping[str, Any]) -> PublishConfig:
-    """Build PublishConfig; endpoints are checked against ``allow_remote``."""
-    known = [f.name for f in fields(PublishConfig)]
-    p.unknown("publish.", raw, known)
-    allow_remote = raw.get("allow_remote", False)
-    _, problem = _bool(allow_remote)
-    if problem:
-        p.add("publish.allow_remote", problem)
-        allow_remote = False
-    endpoints = raw.get("endpoints", [DEFAULT_ENDPOINT])
-    if isinstance(endpoints, str):  # a single --endpoint flag
-        endpoints = [endpoints]
-    if not isinstance(endpoints, list | tuple) or not endpoints:
-        p.add("publish.endpoints", f"expected a non-empty list of endpoints, got {endpoints!r}")
-        endpoints = [DEFAULT_ENDPOINT]
-    for i, e in enumerate(endpoints):
-        if problem := check_endpoint(e, allow_remote=allow_remote):
-            p.add(f"publish.endpoints[{i}]", problem)
-    if not all(isinstance(e, str) for e in endpoints):
-        endpoints = [DEFAULT_ENDPOINT]  # reported above
-    elif len(set(endpoints)) != len(endpoints):
-        p.add("publish.endpoints", "lists an endpoint twice")
-    key_file, problem = _opt_path(raw.get("curve_secret_key_file"))
-    if problem:
-        p.add("publish.curve_secret_key_file", problem)
-    clients_file, problem = _opt_path(raw.get("curve_client_keys_file"))
-    if problem:
-        p.add("publish.curve_client_keys_file", problem)
-    if clients_file and not key_file:
-        p.add("publish.curve_client_keys_file", "needs publish.curve_secret_key_file")
-    sndhwm, problem = _int(1, 1_000_000)(raw.get("sndhwm", 100))
-    if problem:
-        p.add("publish.sndhwm", problem)
-        sndhwm = 100
-    max_subscribers, problem = _int(1, 1024)(raw.get("max_subscribers", 64))
-    if problem:
-        p.add("publish.max_subscribers", problem)
-        max_subscribers = 64
-    return PublishConfig(
-        endpoints=tuple(endpoints),
-        allow_remote=allow_remote,
-        curve_secret_key_file=key_file,
-        curve_client_keys_file=clients_file,
-        sndhwm=sndhwm,
-        max_subscribers=max_subscribers,
-    )
+def _outputs(p: _Problems, raw: Any) -> tuple[OutputConfig, ...]:
+    """``[[output]]`` tables: each names its ``kind``, whose module checks the other keys."""
+    if not isinstance(raw, list):
+        p.add("output", "expected an array of tables ([[output]])")
+        return ()
+    if len(raw) > MAX_OUTPUTS:
+        p.add("output", f"expected at most {MAX_OUTPUTS} [[output]] tables, got {len(raw)}")
+        return ()
+    outputs = []
+    for i, entry in enumerate(raw):
+        key = f"output[{i}]"
+        entry = _table(p, key, entry)
+        if "kind" not in entry:
+            p.add(f"{key}.kind", "missing (the output to build, e.g. \"zmq\")")
+            continue
+        kind = entry["kind"]
+        table = {k: v for k, v in entry.items() if k != "kind"}
+        try:
+            settings = parse_settings(kind, table, p.at(key), key)
+        except ConfigError as err:
+            p.add(f"{key}.kind", str(err))
+            continue
+        outputs.append(OutputConfig(kind, settings, key))
+    return tuple(outputs)
 
 
 def _controllers(p: _Problems, raw: Mapping[str, Any]) -> ControllersConfig:
@@ -400,9 +408,15 @@ def _controllers(p: _Problems, raw: Mapping[str, Any]) -> ControllersConfig:
 
 
 def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> None:
-    """Set dotted keys (``"capture.rate_hz"``) in the raw TOML dict; None values are skipped."""
+    """Set dotted keys (``"capture.rate_hz"``) in the raw TOML dict; None values are skipped.
+    ``"output"`` is a list of ``[[output]]`` tables added after the file's (a ``--vmc`` flag
+    adds an output; it does not take the configured ones away)."""
     for dotted, value in overrides.items():
         if value is None:  # an argparse flag that was not given
+            continue
+        if dotted == "output":
+            have = data.get("output", [])
+            data["output"] = [*(have if isinstance(have, list) else [have]), *value]
             continue
         *tables, leaf = dotted.split(".")
         node = data
@@ -426,11 +440,12 @@ def parse_config(
     _apply_overrides(raw, overrides or {})
     p = _Problems()
     names = ["controllers", "publish", *_SECTIONS]
-    p.unknown("", raw, names)
+    p.unknown("", raw, [*names, "output"])
     tables = {name: _table(p, name, raw.get(name, {})) for name in names}
     config = Config(
         controllers=_controllers(p, tables["controllers"]),
-        publish=_publish(p, tables["publish"]),
+        publish=parse_settings("zmq", tables["publish"], p.at("publish"), "publish"),
+        output=_outputs(p, raw.get("output", [])),
         source=source,
         **{name: _section(p, name, tables[name]) for name in _SECTIONS},
     )

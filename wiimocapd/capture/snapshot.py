@@ -45,6 +45,9 @@ class SensorFrame:
         Arrival time (same clock as the samples' ``t``) of the newest sample averaged into this
         frame, over all sensors; None when no sensor was fresh. The daemon measures its
         report-arrival-to-publish latency from it.
+    available : ndarray of shape (n_sensors,), bool, or None
+        Which sensors the model may use; None until the first processing stage
+        (:mod:`wiimocapd.stages`) has decided.
     """
 
     t: float
@@ -54,6 +57,7 @@ class SensorFrame:
     connected: NDArray[np.bool_]
     n_samples: NDArray[np.int64]
     t_newest: float | None = None
+    available: NDArray[np.bool_] | None = None
 
     def to_json(self, names: tuple[str, ...] | None = None) -> dict[str, object]:
         """A JSON-ready dict (the ``capture --jsonl`` line)."""

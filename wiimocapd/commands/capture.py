@@ -21,6 +21,7 @@ from ..capture.pipeline import LiveCapture
 from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..config import Config, load_config
 from ..errors import WiimocapError
+from ..stages import build_stages
 from ..transports.base import MonotonicClock
 from ..transports.link_profiles import LINK_PROFILE_NAMES
 
@@ -115,11 +116,12 @@ def run(args: argparse.Namespace) -> int:
     _kernel(args)
     frames, links, t0, live = _frames(args, config)
     names = config.controllers.sensor_names
+    stages = build_stages(config, names)  # what the daemon's model would get (no reorder)
     out = sys.stdout
     period = 1.0 / config.capture.rate_hz
     n = 0
     try:
-        for frame in frames:
+        for frame in map(stages.process, frames):
             t = frame.t - t0
             if args.seconds is not None and t > args.seconds + 1e-9:
                 break

@@ -64,7 +64,7 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
 
     from ..errors import ConfigError
     from ..model.metrics import clip_metrics
-    from ..model.runtime import frame_availability
+    from ..stages import model_inputs, offline_stages
     from ..synthesis.sync_take import replay_frames, sync_recording
     from ..synthesis.takes import load_take
     from ..transports.recording import read_recording
@@ -87,9 +87,7 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
                 raise ConfigError(f"--offset: expected auto or seconds, got {offset!r}") from err
     if not frames:
         raise ConfigError(f"{hid}: the recording holds no frames")
-    X = np.stack([f.accel_g for f in frames]).reshape(len(frames), -1)
-    av = frame_availability(np.stack([f.connected for f in frames]),
-                            np.stack([f.ticks_since_fresh for f in frames]))
+    X, av = model_inputs(frames, offline_stages(model.sensor_names))
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
     # the live path frame by frame (timed); with --smooth causal its output is the estimate

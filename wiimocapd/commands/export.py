@@ -24,11 +24,12 @@ def run(args: argparse.Namespace) -> int:
 
     from ..bundled import model_or_bundled
     from ..errors import ConfigError
-    from ..model.runtime import frame_availability, load_pose_model
+    from ..model.runtime import load_pose_model
     from ..synthesis.sync_take import replay_frames
     from ..skeleton.bvh import write_bvh
     from ..skeleton.jointset import JOINTS_18, JOINTS_19, Pose, pose_to_motion
     from ..skeleton.kinematics import motion_to_clip
+    from ..stages import model_inputs, offline_stages
     from ..transports.recording import read_recording
 
     model_path = model_or_bundled(args.model)
@@ -38,9 +39,7 @@ def run(args: argparse.Namespace) -> int:
     frames = replay_frames(read_recording(args.hid), model.layout)
     if not frames:
         raise ConfigError(f"{args.hid}: the recording holds no frames")
-    X = np.stack([f.accel_g for f in frames]).reshape(len(frames), -1)
-    av = frame_availability(np.stack([f.connected for f in frames]),
-                            np.stack([f.ticks_since_fresh for f in frames]))
+    X, av = model_inputs(frames, offline_stages(model.sensor_names))
     q = model.predict(X, av, smooth=args.smooth)
     js = next((j for j in (JOINTS_18, JOINTS_19) if j.joints == model.joint_names), None)
     if js is None:

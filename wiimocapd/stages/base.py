@@ -1,0 +1,161 @@
+"""The :class:`Stage` protocol, the stage registry and the ordered chain the tick runs."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from ..capture.snapshot import SensorFrame
+    from ..config import Config
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What a stage is built for (fixed for its life).
+
+    ``capture_names`` is the sensor order of the frames the capture hands the chain (the
+    configured slots, or a recording's layout offline); ``sensor_names`` the order of the frames
+    a stage after :class:`~wiimocapd.stages.select.SensorSelection` sees (the model's), with
+    ``slots[i]`` the controller slot sensor ``i`` comes from.
+    """
+
+    capture_names: tuple[str, ...]
+    sensor_names: tuple[str, ...]
+    slots: tuple[int, ...]
+    rate_hz: float = 60.0
+
+
+@runtime_checkable
+class Stage(Protocol):
+    """One step between the snapshot buffer and the model (see the package docstring)."""
+
+    def process(self, frame: SensorFrame) -> SensorFrame:
+        """The frame this stage makes of ``frame`` (a new one; ``frame`` is left as it is)."""
+        ...
+
+    def reload(self, config: Config) -> None:
+        """Take the settings of a reloaded configuration (tick thread, between two frames)."""
+        ...
+
+
+StageFactory = Callable[["Config", StageContext], Stage]
+_REGISTRY: dict[str, tuple[int, StageFactory]] = {}
+#: Modules of this package that are not stages.
+_NOT_STAGES = frozenset({"base", "select"})
+
+
+def register_stage(kind: str, *, order: int) -> Callable[[StageFactory], StageFactory]:
+    """Class decorator: build ``kind`` into every chain, after the selection, by ``order``."""
+
+    def register(factory: StageFactory) -> StageFactory:
+        if kind in _REGISTRY and _REGISTRY[kind][1] is not factory:
+            raise ValueError(f"stage kind {kind!r} is registered twice")
+        _REGISTRY[kind] = (order, factory)
+        return factory
+
+    return register
+
+
+def _discover() -> None:
+    """Import every stage module of this package (each registers itself)."""
+    from .. import stages
+
+    for info in pkgutil.iter_modules(stages.__path__):
+        if info.name not in _NOT_STAGES and not info.name.startswith("_"):
+            importlib.import_module(f"{stages.__name__}.{info.name}")
+
+
+def stage_kinds() -> list[str]:
+    """The registered stage kinds after the selection, in the order the chain runs them."""
+    _discover()
+    return [k for k, _ in sorted(_REGISTRY.items(), key=lambda kv: (kv[1][0], kv[0]))]
+
+
+class StageChain:
+    """The ordered stages of one pipeline, run one after the other on every frame."""
+
+    def __init__(self, stages: Sequence[Stage], context: StageContext,
+                 kinds: Sequence[str] | None = None) -> None:
+        self.stages = list(stages)
+        self.context = context
+        self.kinds = list(kinds) if kinds is not None else [type(s).__name__ for s in stages]
+
+    def process(self, frame: SensorFrame) -> SensorFrame:
+        """``frame`` through every stage; it comes out in ``context.sensor_names`` order."""
+        for stage in self.stages:
+            frame = stage.process(frame)
+        return frame
+
+    def reload(self, config: Config) -> list[tuple[str, Exception]]:
+        """Hand a reloaded ``config`` to every stage; the (kind, error) of those that refused
+        it (they keep their previous settings)."""
+        failed: list[tuple[str, Exception]] = []
+        for kind, stage in zip(self.kinds, self.stages, strict=True):
+            try:
+                stage.reload(config)
+            except Exception as err:  # one stage's bad settings must not end the daemon
+                failed.append((kind, err))
+        return failed
+
+    def unavailable(self, frame: SensorFrame) -> set[str]:
+        """Names of the sensors the model may not use in ``frame`` (a processed frame)."""
+        available = frame.available
+        if available is None:
+            return set()
+        return {n for n, ok in zip(self.context.sensor_names, available, strict=True) if not ok}
+
+
+def build_stages(config: Config, capture_names: Sequence[str],
+                 model_names: Sequence[str] | None = None) -> StageChain:
+    """The chain for frames in ``capture_names`` order feeding a model that reads
+    ``model_names`` (None: no model, e.g. ``capture``; the order stays as captured): the
+    selection first, then every registered stage by its ``order``."""
+    from .select import SensorSelection
+
+    capture = tuple(capture_names)
+    names = tuple(model_names) if model_names is not None else capture
+    selection = SensorSelection(capture, names)
+    slot_of = _slots(config, capture)
+    context = StageContext(capture_names=capture, sensor_names=names,
+                           slots=tuple(slot_of[n] for n in names),
+                           rate_hz=config.capture.rate_hz)
+    kinds = stage_kinds()
+    stages: list[Stage] = [selection]
+    stages.extend(_REGISTRY[kind][1](config, context) for kind in kinds)
+    return StageChain(stages, context, ["select", *kinds])
+
+
+def _slots(config: Config, names: tuple[str, ...]) -> dict[str, int]:
+    """Controller slot of each sensor: from ``[[controllers.slot]]`` where it names the sensor,
+    else by frame position (slot ``i`` carries sensors ``2i`` and ``2i+1``)."""
+    by_segment = {seg: s.slot for s in config.controllers.slots for seg in (s.remote, s.nunchuk)}
+    return {n: by_segment.get(n, i // 2) for i, n in enumerate(names)}
+
+
+def offline_stages(sensor_names: Sequence[str], config: Config | None = None) -> StageChain:
+    """The chain ``eval`` and ``export`` run over a recording replayed in the model's own
+    sensor order (``sensor_names``), with ``config`` (default: the built-in one)."""
+    if config is None:
+        from ..config import parse_config
+
+        config = parse_config({})
+    return build_stages(config, sensor_names, sensor_names)
+
+
+def model_inputs(frames: Sequence[SensorFrame], chain: StageChain
+                 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """``frames`` through ``chain``, one by one as live: the model's input ``X`` (n, 3 *
+    sensors) and the availability (n, sensors) of a whole recording."""
+    staged = [chain.process(f) for f in frames]
+    X = np.stack([f.accel_g for f in staged]).reshape(len(staged), -1)
+    available = np.stack([f.available for f in staged if f.available is not None])
+    if len(available) != len(staged):
+        raise ValueError("a stage left a frame's availability undecided")
+    return X, available
