@@ -8,7 +8,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import structlog
 
@@ -16,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MOCAP = ROOT / "fixtures" / "mocap"
 RECORDING = ROOT / "fixtures" / "sim-4x-swing.hid"
 CLIP = "dataset-1_bow_normal_001.bvh"
+BUNDLED_MODEL = ROOT / "wiimocapd" / "data" / "default-model.npz"
 
 _models: dict[str, Path] = {}
 _tmp = Path(tempfile.mkdtemp(prefix="wiimocapd-test-models-"))
@@ -66,3 +69,57 @@ def stop(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> float:
             proc.kill()
             proc.wait()
     return time.monotonic() - t0
+
+
+def run_simulated(config: Any, seconds: float = 2.0, *,
+                  on_frame: Callable[[Any, Any], None] | None = None,
+                  reload: Callable[[], tuple[Any, Any]] | None = None,
+                  ) -> tuple[list[tuple[str, dict[str, Any]]], list[dict[str, Any]], Any]:
+    """The real tick loop in a thread over ``seconds`` of four simulated controllers on virtual
+    time, with the bundled model, publishing on ``config.publish.endpoints[0]`` (``inproc://``):
+    every message the stream carried, the log, the daemon. ``on_frame(daemon, frame)`` runs
+    before each frame is handed over; ``reload`` is the daemon's SIGHUP source."""
+    import threading
+
+    import zmq
+
+    from wiimocapd.capture import sources
+    from wiimocapd.capture.pipeline import run_timeline
+    from wiimocapd.capture.snapshot import SnapshotBuffer
+    from wiimocapd.daemon import Daemon, FrameSource, load_fitted_model
+    from wiimocapd.publish.publisher import Subscriber
+    from wiimocapd.sdnotify import Notifier
+
+    buffer = SnapshotBuffer(config.controllers.sensor_names)
+    sims = sources.simulated_controllers(4, profile="ideal", seed=5)
+    links = sources.simulated_links(sims, buffer, config=config)
+    frames = run_timeline(links, buffer, rate_hz=60.0, t_end=seconds,
+                          device_clocks=[s.clock for s in sims])
+    fitted = load_fitted_model(config, str(BUNDLED_MODEL), config.controllers.sensor_names)
+    box: dict[str, Any] = {}
+
+    def scripted() -> Iterator[Any]:
+        for frame in frames:
+            if on_frame is not None:
+                on_frame(box["d"], frame)
+            yield frame
+
+    ctx = zmq.Context()
+    d = box["d"] = Daemon(config, FrameSource("simulate", links, scripted()), fitted,
+                          wait_subscriber_s=10.0, reload=reload, context=ctx,
+                          notifier=Notifier(None))
+    got: list[tuple[str, dict[str, Any]]] = []
+    with Subscriber(config.publish.endpoints[0], [""], rcvhwm=100_000, context=ctx) as sub, \
+            structlog.testing.capture_logs() as logs:
+        th = threading.Thread(target=d.run, daemon=True)
+        th.start()
+        while (msg := sub.recv(timeout_s=3.0)) is not None:
+            got.append(msg)
+        th.join(10)
+        stuck = th.is_alive()
+        if stuck:  # stop it, so the context can go and the test ends either way
+            d.request_stop("test")
+            th.join(10)
+    ctx.destroy(linger=0)
+    assert not stuck, "the tick loop did not end"
+    return got, logs, d
