@@ -141,21 +141,29 @@ def test_offline_commands_run_the_chain_the_tick_runs(registered) -> None:
     np.testing.assert_array_equal(np.delete(hidden, 0, axis=1), np.delete(av, 0, axis=1))
 
 
-def test_the_tick_runs_the_stages_and_a_sighup_reloads_them_between_frames(registered) -> None:
+def reloaded(endpoint: str, smoothing_filter: str, t_hup: float, seconds: float
+             ) -> tuple[list[dict], list[dict], Any]:
+    """A daemon with the Blindfold stage, SIGHUP at ``t_hup`` to a config whose smoothing
+    filter is ``smoothing_filter`` (frames after it wait for the reload thread: virtual time
+    would outrun it): the poses, the log, the daemon."""
     stages_base.register_stage("blindfold", order=10)(Blindfold)
-    config = parse_config({"publish": {"endpoints": ["inproc://stages-reload"]}})
+    config = parse_config({"publish": {"endpoints": [endpoint]}})
     new = dataclasses.replace(config, smoothing=dataclasses.replace(config.smoothing,
-                                                                    filter="one_euro"))
+                                                                    filter=smoothing_filter))
 
     def hup(d: Any, f: SensorFrame) -> None:
-        if abs(f.t - 1.0) < 1e-6:
+        if abs(f.t - t_hup) < 1e-6:
             d.request_reload()
-        elif f.t > 1.0 and d._reload_thread is not None:
+        elif f.t > t_hup and d._reload_thread is not None:
             d._reload_thread.join(60)
 
-    got, logs, d = run_simulated(config, 3.0, on_frame=hup, reload=lambda: (
+    got, logs, d = run_simulated(config, seconds, on_frame=hup, reload=lambda: (
         new, load_fitted_model(new, None, NAMES)))
-    poses = [b for t, b in got if t == "pose"]
+    return [b for t, b in got if t == "pose"], logs, d
+
+
+def test_the_tick_runs_the_stages_and_a_sighup_reloads_them_between_frames(registered) -> None:
+    poses, _, d = reloaded("inproc://stages-reload", "one_euro", 1.0, 3.0)
     assert [p["seq"] for p in poses] == list(range(180))
     (bf,) = Blindfold.instances
     assert len(bf.reloads) == 1 and d.metrics.reloads == 1
@@ -168,20 +176,7 @@ def test_the_tick_runs_the_stages_and_a_sighup_reloads_them_between_frames(regis
 
 
 def test_a_stage_that_refuses_a_reload_keeps_its_settings(registered) -> None:
-    stages_base.register_stage("blindfold", order=10)(Blindfold)
-    config = parse_config({"publish": {"endpoints": ["inproc://stages-refuse"]}})
-    new = dataclasses.replace(config, smoothing=dataclasses.replace(config.smoothing,
-                                                                    filter="none"))
-
-    def hup(d: Any, f: SensorFrame) -> None:
-        if abs(f.t - 0.5) < 1e-6:
-            d.request_reload()
-        elif f.t > 0.5 and d._reload_thread is not None:
-            d._reload_thread.join(60)
-
-    got, logs, d = run_simulated(config, 1.5, on_frame=hup, reload=lambda: (
-        new, load_fitted_model(new, None, NAMES)))
-    poses = [b for t, b in got if t == "pose"]
+    poses, logs, d = reloaded("inproc://stages-refuse", "none", 0.5, 1.5)
     assert len(poses) == 90 and all("forearm_l" in p["missing"] for p in poses)
     failed = [e for e in logs if e["event"] == "stage_reload_failed"]
     assert len(failed) == 1 and failed[0]["stage"] == "blindfold"
