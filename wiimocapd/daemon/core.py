@@ -157,7 +157,11 @@ class Daemon:
         """The tick loop (call from the thread that should own the outputs). Returns 0."""
         if self.fitted.estimator is None:
             self.fitted.estimator = ready_stream(self.fitted, self.config)
-        self.outputs.open()
+        try:
+            self.outputs.open()
+        except BaseException:  # a bad endpoint at start: nothing ran, release the source
+            self.source.close()
+            raise
         self._watchdog_s = watchdog_interval_s()
         now = self.clock()
         self._next_watchdog = now

@@ -55,6 +55,8 @@ class OutputSet:
         self._configs = tuple(configs)
         self._slots: list[_Slot] = []
         self._skeleton: Skeleton | None = None
+        self._dropped: set[int] = set()
+        """Outputs :meth:`poll` closed (a reload prepared meanwhile must not bring them back)."""
 
     # -- life cycle --------------------------------------------------------------------------
     def open(self) -> None:
@@ -107,6 +109,7 @@ class OutputSet:
         if dead:
             for slot in dead:
                 self._slots.remove(slot)
+                self._dropped.add(id(slot.output))
                 _close_quietly(slot.output, slot.config.key)
             if not self._slots:
                 raise OutputFailed(f"every output failed (last: {dead[-1].config.key})")
@@ -199,7 +202,7 @@ class OutputSet:
     def apply(self, change: OutputChange) -> None:
         """Swap in a prepared reload (tick thread, between two frames): retired outputs are
         closed, new ones get the current skeleton."""
-        self._slots = list(change.slots)
+        self._slots = [s for s in change.slots if id(s.output) not in self._dropped]
         for slot in change.retire:
             _close_quietly(slot.output, slot.config.key)
         if self._skeleton is not None:
