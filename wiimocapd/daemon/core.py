@@ -373,7 +373,7 @@ class Daemon:
             fitted.estimator = ready_stream(fitted, config)
             if fitted.sensor_names != self.stages.context.sensor_names:
                 result.stages = build_stages(config, self.names, fitted.sensor_names)
-            result.outputs = change = self.outputs.prepare(config.output_configs())
+            result.outputs = change = self.outputs.prepare(config.output_configs(), config)
             ran = {c.key: c for c in change.configs}
             publish = ran["publish"].settings if "publish" in ran else old.publish
             result.config = dataclasses.replace(

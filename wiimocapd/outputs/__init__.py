@@ -42,9 +42,11 @@ the old ones; without it the daemon builds and opens a new instance and closes t
 ``stats() -> dict`` (figures for the ``daemon_stats`` / ``daemon_stopped`` log lines) and
 ``wait_for_subscriber(timeout_s, stop) -> bool`` (``run --wait-subscriber``).
 
-Threads: ``open``, ``send_*``, ``poll`` and ``close`` run on the tick thread, which owns the
-output; a live tick has 16 ms for the model and every output, so a send that could block queues
-instead (the ZeroMQ output hands its socket to a thread of its own). ``skeleton`` is the model's
+Threads: ``send_*``, ``poll`` and ``close`` run on the tick thread, which owns the output from
+its first send; ``open`` runs there at start and on the reload thread for an output a SIGHUP
+adds or rebuilds (it is handed over between two frames). A live tick has 16 ms for the model
+and every output, so a send that could block queues instead (the ZeroMQ output hands its socket
+to a thread of its own). ``skeleton`` is the model's
 :class:`wiimocapd.skeleton.kinematics.Skeleton` (joint names, parents, offsets in metres, rest
 rotations); ``frame.quat`` rows are relative to its rest pose.
 """

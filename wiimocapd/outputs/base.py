@@ -95,7 +95,8 @@ class StatusFrame:
 class OutputEnv:
     """What the daemon hands every output it builds, besides the output's own settings.
 
-    ``config`` is the whole configuration at build time (e.g. ``[body]``), ``realtime`` says
+    ``config`` is the whole configuration the output was built with (e.g. ``[body]``; after a
+    SIGHUP the reloaded one), ``realtime`` says
     whether ticks have a deadline (live, a paced replay) or wait for the outputs (``--fast``),
     ``zmq_context`` is the ZeroMQ context to use (tests: ``inproc://``; None: the global one).
     """

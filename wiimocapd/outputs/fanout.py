@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -14,7 +15,7 @@ from .base import Output, OutputEnv, OutputFailed, PoseFrame, StatusFrame
 from .registry import make_output
 
 if TYPE_CHECKING:
-    from ..config import OutputConfig
+    from ..config import Config, OutputConfig
     from ..skeleton.kinematics import Skeleton
 
 log = structlog.get_logger("wiimocapd.daemon")
@@ -164,9 +165,13 @@ class OutputSet:
         return out
 
     # -- reload ------------------------------------------------------------------------------
-    def prepare(self, configs: Sequence[OutputConfig]) -> OutputChange:
+    def prepare(self, configs: Sequence[OutputConfig], config: Config | None = None
+                ) -> OutputChange:
         """The reload thread's part: apply changed settings in place where the output can
-        (``reload``), else open a new instance; an entry that fails keeps what runs (logged)."""
+        (``reload``), else open a new instance (its env carrying ``config``, the reloaded
+        configuration); an entry that fails keeps what runs (logged)."""
+        if config is not None:
+            self.env = dataclasses.replace(self.env, config=config)
         change = OutputChange()
         running = {(s.config.key, s.config.kind): s for s in self._slots}
         effective = []
