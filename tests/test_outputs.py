@@ -19,7 +19,7 @@ import zmq
 from daemon_support import run_simulated
 
 from wiimocapd.config import Config, load_config, parse_config
-from wiimocapd.daemon import Daemon
+from wiimocapd.daemon import Daemon, load_fitted_model
 from wiimocapd.errors import ConfigError
 from wiimocapd.outputs import (
     Output,
@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @dataclass(frozen=True)
 class RecordSettings:
     fail: str = ""  # "send_pose": raise on every pose; "poll": report itself dead at seq 30
+    label: str = ""
 
 
 @register_output("test_record")
@@ -52,12 +53,12 @@ class RecordingOutput:
     def parse_settings(table: dict[str, Any], problem: Any, where: str) -> RecordSettings:
         fail = table.get("fail", "")
         for key in table:
-            if key != "fail":
+            if key not in ("fail", "label"):
                 problem(key, "unknown key")
         if fail not in ("", "send_pose", "poll"):
             problem("fail", f"expected send_pose or poll, got {fail!r}")
             fail = ""
-        return RecordSettings(fail)
+        return RecordSettings(fail, str(table.get("label", "")))
 
     def __init__(self, settings: RecordSettings, env: OutputEnv) -> None:
         self.settings = settings
@@ -89,9 +90,10 @@ class RecordingOutput:
         self.closed = True
 
 
-def run(config: Config, seconds: float = 2.0) -> tuple[list[tuple[str, dict]], list[dict], Daemon]:
+def run(config: Config, seconds: float = 2.0, **kw: Any
+        ) -> tuple[list[tuple[str, dict]], list[dict], Daemon]:
     RecordingOutput.instances.clear()
-    return run_simulated(config, seconds)
+    return run_simulated(config, seconds, **kw)
 
 
 def config_with(*outputs: dict[str, Any], endpoint: str) -> Config:
@@ -146,6 +148,33 @@ def test_an_output_that_reports_itself_dead_is_closed_and_the_stream_goes_on() -
     (dead,) = RecordingOutput.instances
     assert len(dead.poses) == 30 and dead.closed
     assert [e["output"] for e in logs if e["event"] == "output_failed"] == ["output[0]"]
+
+
+def test_a_sighup_adds_rebuilds_and_removes_outputs_between_frames() -> None:
+    old = config_with({"kind": "test_record", "label": "a"}, {"kind": "test_record"},
+                      endpoint="inproc://outputs-reload")
+    new = config_with({"kind": "test_record", "label": "b"}, {"kind": "test_record"},
+                      {"kind": "test_record", "label": "added"}, endpoint="inproc://outputs-reload")
+    names = old.controllers.sensor_names
+
+    def hup(d: Any, f: Any) -> None:
+        if abs(f.t - 1.0) < 1e-6:
+            d.request_reload()
+        elif f.t > 1.0 and d._reload_thread is not None:
+            d._reload_thread.join(60)
+
+    got, logs, d = run(old, on_frame=hup, reload=lambda: (new, load_fitted_model(new, None, names)))
+    assert [b["seq"] for t, b in got if t == "pose"] == list(range(120))
+    a, kept, b, added = RecordingOutput.instances
+    assert (a.settings.label, b.settings.label, added.settings.label) == ("a", "b", "added")
+    assert a.closed and b.opened and added.opened
+    at = len(a.poses)
+    assert [f.seq for f in a.poses + b.poses] == list(range(120)) and 0 < at < 120
+    assert [f.seq for f in kept.poses] == list(range(120)), "an unchanged output is kept"
+    assert [f.seq for f in added.poses] == list(range(at, 120))
+    assert len(b.skeletons) == len(added.skeletons) == 1 and len(kept.skeletons) == 1
+    assert [c.key for c in d.config.output_configs()] == ["publish", "output[0]", "output[1]",
+                                                          "output[2]"]
 
 
 def test_output_tables_are_checked_by_their_kind_naming_the_file_and_key(tmp_path: Path) -> None:

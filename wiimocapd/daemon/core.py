@@ -420,14 +420,13 @@ class Daemon:
         assert new is not None and fitted is not None and outputs is not None
         if new.logging != self.config.logging:
             configure_logging(as_json=new.logging.json, level=new.logging.level)
-        self.outputs.apply(outputs)
+        self.outputs.apply(outputs, fitted.skeleton)
         if pending.stages is not None:
             self.stages = pending.stages
         else:
             for kind, err in self.stages.reload(new):
                 log.error("stage_reload_failed", stage=kind, error=f"{type(err).__name__}: {err}",
                           kept="its previous settings")
-        self.outputs.send_skeleton(fitted.skeleton)
         self.fitted = fitted
         self.config = new
         self.metrics.reloads += 1

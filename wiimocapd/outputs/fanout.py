@@ -8,6 +8,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import structlog
 
 from ..errors import WiimocapError
@@ -204,16 +205,23 @@ class OutputSet:
         change.configs = tuple(effective)
         return change
 
-    def apply(self, change: OutputChange) -> None:
+    def apply(self, change: OutputChange, skeleton: Skeleton | None = None) -> None:
         """Swap in a prepared reload (tick thread, between two frames): retired outputs are
-        closed, new ones get the current skeleton."""
+        closed; ``skeleton`` (the reloaded model's) goes to the new outputs, and to every output
+        if it is not the one they have."""
         self._slots = [s for s in change.slots if id(s.output) not in self._dropped]
         for slot in change.retire:
             _close_quietly(slot.output, slot.config.key)
-        if self._skeleton is not None:
-            for slot in change.built:
+        skeleton = skeleton if skeleton is not None else self._skeleton
+        if skeleton is None:
+            return
+        changed = not _same_skeleton(skeleton, self._skeleton)
+        self._skeleton = skeleton
+        built = {id(s) for s in change.built}
+        for slot in self._slots:
+            if changed or id(slot) in built:
                 try:
-                    slot.output.send_skeleton(self._skeleton)
+                    slot.output.send_skeleton(skeleton)
                 except Exception as err:
                     self._failed(slot, "send_skeleton", err)
 
@@ -222,6 +230,11 @@ class OutputSet:
         """Close what a reload that will not be applied opened."""
         for slot in change.built:
             _close_quietly(slot.output, slot.config.key)
+
+
+def _same_skeleton(a: Skeleton, b: Skeleton | None) -> bool:
+    return b is not None and a.names == b.names and a.parents == b.parents and \
+        bool(np.array_equal(a.offsets, b.offsets))
 
 
 def _close_quietly(output: Output, key: str = "") -> None:
