@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 import pytest
 import zmq
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from daemon_support import run_simulated
 
 from wiimocapd.config import Config, load_config, parse_config
@@ -227,3 +229,25 @@ def test_config_imports_no_output() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=ROOT).stdout.strip()
     assert out == "['wiimocapd.outputs.base', 'wiimocapd.outputs.registry']"
+
+
+toml_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True)
+    | st.text(max_size=12) | st.sampled_from(["zmq", "test_record", "tcp://127.0.0.1:1", "nope"]),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner,
+                                                                 max_size=3),
+    max_leaves=8)
+output_tables = st.dictionaries(
+    st.sampled_from(["kind", "endpoints", "sndhwm", "allow_remote", "fail", "label",
+                     "curve_secret_key_file", "max_subscribers", "x"]), toml_values, max_size=5)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.lists(output_tables, max_size=4), toml_values))
+def test_any_output_section_is_a_config_or_one_config_error(section: Any) -> None:
+    try:
+        c = parse_config({"output": section})
+    except ConfigError as err:
+        assert str(err).startswith("configuration: ") and "output" in str(err)
+    else:
+        assert all(o.key == f"output[{i}]" for i, o in enumerate(c.output))
