@@ -81,6 +81,9 @@ class Broken:
     def reload(self, config: Config) -> None:
         pass
 
+    def status(self) -> dict[str, Any]:
+        raise RuntimeError("no status today")
+
 
 @pytest.fixture
 def registered(monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, Any]]:
@@ -194,7 +197,72 @@ def test_a_stage_that_raises_holds_the_pose_and_the_stream_goes_on(registered) -
     assert all(set(p["missing"]) == set(NAMES) for p in bad)
     assert not any("no_model" in p["flags"] for p in poses if p["t"] >= 1.5)
     assert [e["event"] for e in logs].count("stage_failed") == 1
+    reports = [e for e in logs if e["event"] == "stage_error"]
+    assert len(reports) == 1 and reports[0]["call"] == "status", "logged once, then counted"
+    assert d.stages.errors == 2, "two status ticks in 2 s"
     assert d.stage_errors == len(bad) and d.model_errors == 0
+
+
+class Reporter:
+    """A test stage with the optional methods: a flag, a status, a close; it notes the
+    controllers its context reports."""
+
+    instances: list[Reporter] = []
+
+    def __init__(self, config: Config, context: StageContext) -> None:
+        self.context = context
+        self.seen: list[Any] = []
+        self.closed = False
+        self.t = 0.0
+        Reporter.instances.append(self)
+
+    def process(self, frame: SensorFrame) -> SensorFrame:
+        self.seen = list(self.context.controllers())
+        self.t = frame.t
+        return frame
+
+    def reload(self, config: Config) -> None:
+        pass
+
+    def flags(self) -> list[str]:
+        return ["calibrating", "Not A Flag"] if self.t < 0.5 else []
+
+    def status(self) -> dict[str, Any]:
+        return {"state": "idle", "t": self.t}
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_stage_flags_status_close_and_controllers(registered) -> None:
+    Reporter.instances.clear()
+    stages_base.register_stage("reporter", order=10)(Reporter)
+    config = parse_config({"publish": {"endpoints": ["inproc://stages-reporter"]}})
+    got, logs, d = run_simulated(config, 1.0)
+    poses = [b for t, b in got if t == "pose"]
+    (rep,) = Reporter.instances
+    assert rep.context.live, "simulated remotes on the real clock count as live"
+    assert [c.slot for c in rep.seen] == [0, 1, 2, 3] and all(c.connected for c in rep.seen)
+    assert rep.seen[1].address == "00:1F:32:00:00:01"
+    assert all(("calibrating" in p["flags"]) == (p["t"] < 0.5) for p in poses)
+    assert [e["flag"] for e in logs if e["event"] == "model_flag_dropped"] == ["Not A Flag"]
+    assert d.stages.status() == {"reporter": {"state": "idle", "t": poses[-1]["t"]}}
+    assert rep.closed
+
+
+def test_offline_controllers_are_the_recordings_devices(registered) -> None:
+    from wiimocapd.transports.recording import read_recording
+
+    Reporter.instances.clear()
+    stages_base.register_stage("reporter", order=10)(Reporter)
+    rec = read_recording(RECORDING)
+    chain = offline_stages(NAMES, rec)
+    (rep,) = Reporter.instances
+    assert not rep.context.live
+    assert [(c.slot, c.address) for c in rep.context.controllers()] == [
+        (i, d.info.serial.upper() or None) for i, d in enumerate(rec.devices)]
+    chain.close()
+    assert rep.closed
 
 
 def test_signal_handlers_are_restored_and_an_early_sighup_becomes_a_reload() -> None:

@@ -21,7 +21,7 @@ from ..capture.pipeline import LiveCapture
 from ..capture.snapshot import SensorFrame, SnapshotBuffer
 from ..config import Config, load_config
 from ..errors import WiimocapError
-from ..stages import build_stages
+from ..stages import build_stages, link_controllers
 from ..transports.base import MonotonicClock
 from ..transports.link_profiles import LINK_PROFILE_NAMES
 
@@ -116,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
     _kernel(args)
     frames, links, t0, live = _frames(args, config)
     names = config.controllers.sensor_names
-    stages = build_stages(config, names)  # what the daemon's model would get (no reorder)
+    # the frames as the daemon's model would get them (in the configured order)
+    stages = build_stages(config, names, live=not args.replay,
+                          controllers=link_controllers(links))
     out = sys.stdout
     period = 1.0 / config.capture.rate_hz
     n = 0
@@ -142,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.stop()
+        stages.close()
     return 0
 
 

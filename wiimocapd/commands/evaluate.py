@@ -72,11 +72,11 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     take = load_take(bvh)
     if take.skeleton.names != model.joint_names:
         raise ConfigError(f"{bvh}: joint set {take.skeleton.names} differs from the model's")
+    rec = read_recording(hid)
     if offset == "auto":
         sync, frames = sync_recording(take, Path(hid), layout=model.layout)
         off = float(sync.offset_s)
     else:
-        rec = read_recording(hid)
         frames = replay_frames(rec, model.layout)
         if offset == "comment":
             off = offset_from_comments(rec.comments) or 0.0
@@ -87,7 +87,7 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
                 raise ConfigError(f"--offset: expected auto or seconds, got {offset!r}") from err
     if not frames:
         raise ConfigError(f"{hid}: the recording holds no frames")
-    X, av = model_inputs(frames, offline_stages(model.sensor_names))
+    X, av = model_inputs(frames, offline_stages(model.sensor_names, rec))
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
     # the live path frame by frame (timed); with --smooth causal its output is the estimate

@@ -36,10 +36,11 @@ def run(args: argparse.Namespace) -> int:
     if args.model is None:
         print(f"export: the bundled default model {model_path}", file=sys.stderr, flush=True)
     model = load_pose_model(model_path)
-    frames = replay_frames(read_recording(args.hid), model.layout)
+    recording = read_recording(args.hid)
+    frames = replay_frames(recording, model.layout)
     if not frames:
         raise ConfigError(f"{args.hid}: the recording holds no frames")
-    X, av = model_inputs(frames, offline_stages(model.sensor_names))
+    X, av = model_inputs(frames, offline_stages(model.sensor_names, recording))
     q = model.predict(X, av, smooth=args.smooth)
     js = next((j for j in (JOINTS_18, JOINTS_19) if j.joints == model.joint_names), None)
     if js is None:

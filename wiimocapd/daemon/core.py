@@ -32,7 +32,7 @@ from ..outputs.base import OutputEnv, OutputFailed, PoseFrame, StatusFrame
 from ..outputs.fanout import OutputChange, OutputSet
 from ..publish import wire
 from ..sdnotify import Notifier, watchdog_interval_s
-from ..stages import StageChain, build_stages
+from ..stages import StageChain, build_stages, link_controllers
 from .metrics import Metrics
 from .model import FittedModel, ready_stream
 from .source import FrameSource
@@ -118,7 +118,7 @@ class Daemon:
         self.names = config.controllers.sensor_names
         self.metrics = Metrics()
         self.status = StatusTracker(config.controllers.slots)
-        self.stages = build_stages(config, self.names, fitted.sensor_names)
+        self.stages = self._build_stages(config, fitted)
         self.outputs = OutputSet(config.output_configs(),
                                  OutputEnv(config=config, realtime=source.monotonic,
                                            zmq_context=context))
@@ -141,6 +141,11 @@ class Daemon:
         self._next_status_t: float | None = None
         self._last_tick: float | None = None
         self._last_t: float | None = None
+
+    def _build_stages(self, config: Config, fitted: FittedModel) -> StageChain:
+        return build_stages(config, self.names, fitted.sensor_names,
+                            live=self.source.kind != "replay",
+                            controllers=link_controllers(self.source.links))
 
     # -- control (any thread, signal handlers) -------------------------------------------------
     def request_stop(self, reason: str = "requested") -> None:
@@ -206,14 +211,29 @@ class Daemon:
             reloading.join(2.0)
             with self._pending_lock:
                 late, self._pending = self._pending, None
-            if late is not None and late.outputs is not None:
-                OutputSet.discard(late.outputs)
+            if late is not None:
+                self._discard(late)
+        self._close_stages(self.stages)
         summary = self.metrics.summary()
         self.outputs.close()
         stats = self.outputs.stats()  # after close: what the closing flushed counts
         stats.pop("subscribers", None)  # the live count is for the periodic line
         log.info("daemon_stopped", reason=self.stop_reason or "error", seq=self.seq,
                  **summary, **stats)
+
+    def _discard(self, pending: _Reload) -> None:
+        """Close what a reload that is not applied built (outputs, a chain)."""
+        if pending.outputs is not None:
+            OutputSet.discard(pending.outputs)
+        if pending.stages is not None and pending.stages is not self.stages:
+            self._close_stages(pending.stages)
+
+    @staticmethod
+    def _close_stages(stages: StageChain) -> None:
+        try:
+            stages.close()
+        except Exception:
+            log.exception("stage_close_failed")
 
     # -- between frames --------------------------------------------------------------------------
     def _housekeeping(self, frame: SensorFrame) -> None:
@@ -231,7 +251,7 @@ class Daemon:
         if due is None or frame.t >= due or frame.t < due - 2 * STATUS_PERIOD_S:
             self._next_status_t = frame.t + STATUS_PERIOD_S
             rows = self.status.rows(frame.t, self.source.links)
-            self.outputs.send_status(StatusFrame(frame.t, tuple(rows)))
+            self.outputs.send_status(StatusFrame(frame.t, tuple(rows), self.stages.status()))
         if not self._ready and self.seq > 0:
             self._ready = True
             self.notifier.ready(self._status_text())
@@ -287,13 +307,17 @@ class Daemon:
                 np.tile([1.0, 0.0, 0.0, 0.0], (len(fitted.skeleton.names), 1))
             step = _FailedStep(quat)
         self.metrics.step_s.add(self.clock() - t0)
-        unavailable = self.stages.unavailable(staged) if staged is not None else set(self.names)
+        if staged is not None:
+            unavailable, stage_flags = self.stages.unavailable(staged), self.stages.flags()
+        else:
+            unavailable, stage_flags = set(self.names), []
         self.outputs.send_pose(PoseFrame(
             seq=self.seq, t=frame.t, t_pub=time.time(), joints_version=fitted.joints_version,
             quat=step.quat, cluster=int(step.cluster),
             blend=None if step.blend is None else tuple((int(c), float(w))
                                                         for c, w in step.blend),
-            flags=self._flags(step.flags, frame, jumped), sensor_names=self.names,
+            flags=self._flags((*step.flags, *stage_flags), frame, jumped),
+            sensor_names=self.names,
             accel_g=frame.accel_g, fresh=frame.fresh, connected=frame.connected,
             available=np.array([n not in unavailable for n in self.names], dtype=bool),
             ticks_since_fresh=frame.ticks_since_fresh,
@@ -313,11 +337,14 @@ class Daemon:
                 log.exception("stage_failed", count=self.stage_errors, error=str(err))
             return None
 
-    def _flags(self, model_flags: tuple[str, ...], frame: SensorFrame,
+    def _flags(self, raised: tuple[str, ...], frame: SensorFrame,
                jumped: bool) -> tuple[str, ...]:
-        """The model's flags that are valid on the wire, plus ``stale`` and ``time_jump``."""
-        flags = []
-        for f in model_flags:
+        """The model's and the stages' flags that are valid on the wire (each once), plus
+        ``stale`` and ``time_jump``."""
+        flags: list[str] = []
+        for f in raised:
+            if f in flags:
+                continue
             if wire._FLAG_RE.fullmatch(f):
                 flags.append(f)
             elif f not in self._bad_flags:
@@ -372,7 +399,7 @@ class Daemon:
                                              capture=old.capture)
             fitted.estimator = ready_stream(fitted, config)
             if fitted.sensor_names != self.stages.context.sensor_names:
-                result.stages = build_stages(config, self.names, fitted.sensor_names)
+                result.stages = self._build_stages(config, fitted)
             result.outputs = change = self.outputs.prepare(config.output_configs(), config)
             ran = {c.key: c for c in change.configs}
             publish = ran["publish"].settings if "publish" in ran else old.publish
@@ -401,14 +428,14 @@ class Daemon:
             return
         self._reload_thread = None
         if pending.error is not None:
+            self._discard(pending)
             log.error("reload_failed", error=pending.error, kept=str(self.fitted.path))
             self.notifier.ready(f"reload failed: {pending.error}"[:200])
             return
         try:
             self._apply(pending)
         except Exception as err:  # never end the daemon on a reload: keep what runs
-            if pending.outputs is not None:
-                OutputSet.discard(pending.outputs)
+            self._discard(pending)
             log.exception("reload_failed", error=f"{type(err).__name__}: {err}",
                           kept=str(self.fitted.path))
             self.notifier.ready(f"reload failed: {type(err).__name__}: {err}"[:200])
@@ -422,7 +449,8 @@ class Daemon:
             configure_logging(as_json=new.logging.json, level=new.logging.level)
         self.outputs.apply(outputs, fitted.skeleton)
         if pending.stages is not None:
-            self.stages = pending.stages
+            old, self.stages = self.stages, pending.stages
+            self._close_stages(old)
         else:
             for kind, err in self.stages.reload(new):
                 log.error("stage_reload_failed", stage=kind, error=f"{type(err).__name__}: {err}",

@@ -3,7 +3,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -85,10 +86,12 @@ class PoseFrame:
 
 @dataclass(frozen=True)
 class StatusFrame:
-    """The controllers' health, about once a second (capture time ``t``)."""
+    """The controllers' health, about once a second (capture time ``t``), and what the
+    processing stages report (``stages[kind]``, e.g. the mounting calibration's state)."""
 
     t: float
     controllers: tuple[ControllerStatus, ...]
+    stages: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

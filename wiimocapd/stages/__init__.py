@@ -29,20 +29,31 @@ change. The contract:
   previous settings and the reload is reported as failed for that stage only.
 * A stage is built once per start (and again only if a reload brings a model that reads the
   sensors in another order), so it may keep state across frames and reloads.
+* Optional methods, used when present: ``flags()`` (pose flags for the frame just processed,
+  e.g. ``calibrating``), ``status()`` (a mapping: its part of the ``status`` topic, about
+  1 Hz, handed to the outputs as ``StatusFrame.stages[kind]``), ``close()`` (the daemon stops,
+  or a reload replaces the chain).
+* ``context.controllers()`` gives each slot's remote by address (live links, a recording's
+  devices); ``context.live`` is False for replays and the offline commands, which must not
+  write what the live daemon keeps.
 """
 
 from __future__ import annotations
 
 from .base import (
+    ControllerInfo,
     Stage,
     StageChain,
     StageContext,
     build_stages,
+    link_controllers,
     model_inputs,
     offline_stages,
+    recording_controllers,
     register_stage,
     stage_kinds,
 )
 
-__all__ = ["Stage", "StageChain", "StageContext", "build_stages", "model_inputs",
-           "offline_stages", "register_stage", "stage_kinds"]
+__all__ = ["ControllerInfo", "Stage", "StageChain", "StageContext", "build_stages",
+           "link_controllers", "model_inputs", "offline_stages", "recording_controllers",
+           "register_stage", "stage_kinds"]

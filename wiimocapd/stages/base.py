@@ -4,16 +4,32 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+import structlog
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from ..capture.snapshot import SensorFrame
     from ..config import Config
+    from ..transports.recording import Recording
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """One controller slot as the capture knows it now."""
+
+    slot: int
+    address: str | None
+    """Bluetooth address, upper case (``00:1F:32:AA:BB:CC``); None until a remote connected."""
+    connected: bool
+
+
+def _no_controllers() -> tuple[ControllerInfo, ...]:
+    return ()
 
 
 @dataclass(frozen=True)
@@ -23,13 +39,18 @@ class StageContext:
     ``capture_names`` is the sensor order of the frames the capture hands the chain (the
     configured slots, or a recording's layout offline); ``sensor_names`` the order of the frames
     a stage after :class:`~wiimocapd.stages.select.SensorSelection` sees (the model's), with
-    ``slots[i]`` the controller slot sensor ``i`` comes from.
+    ``slots[i]`` the controller slot sensor ``i`` comes from. ``controllers()`` says which
+    remote is in which slot right now (live: the links; a replay: the recording's devices).
+    ``live`` is True for controllers (real or simulated) on the real clock, False for replays
+    and the offline commands (which must not change what the live daemon keeps).
     """
 
     capture_names: tuple[str, ...]
     sensor_names: tuple[str, ...]
     slots: tuple[int, ...]
     rate_hz: float = 60.0
+    live: bool = False
+    controllers: Callable[[], Sequence[ControllerInfo]] = _no_controllers
 
 
 @runtime_checkable
@@ -44,6 +65,10 @@ class Stage(Protocol):
         """Take the settings of a reloaded configuration (tick thread, between two frames)."""
         ...
 
+
+log = structlog.get_logger("wiimocapd.stages")
+#: A stage's failing ``flags`` or ``status`` is logged the first time and then every this many.
+LOG_EVERY = 600
 
 StageFactory = Callable[["Config", StageContext], Stage]
 _REGISTRY: dict[str, tuple[int, StageFactory]] = {}
@@ -86,6 +111,8 @@ class StageChain:
         self.stages = list(stages)
         self.context = context
         self.kinds = list(kinds) if kinds is not None else [type(s).__name__ for s in stages]
+        self.errors = 0
+        """Calls of ``flags`` / ``status`` that raised (each is skipped for that tick)."""
 
     def process(self, frame: SensorFrame) -> SensorFrame:
         """``frame`` through every stage; it comes out in ``context.sensor_names`` order."""
@@ -104,6 +131,51 @@ class StageChain:
                 failed.append((kind, err))
         return failed
 
+    def flags(self) -> list[str]:
+        """The flags the stages raise for the frame just processed (in stage order)."""
+        out: list[str] = []
+        for kind, stage in zip(self.kinds, self.stages, strict=True):
+            flags = self._optional(kind, stage, "flags")
+            out.extend(str(f) for f in flags or () if f not in out)
+        return out
+
+    def status(self) -> dict[str, Any]:
+        """``{kind: status}`` of the stages that report one (a mapping each)."""
+        out: dict[str, Any] = {}
+        for kind, stage in zip(self.kinds, self.stages, strict=True):
+            value = self._optional(kind, stage, "status")
+            if isinstance(value, Mapping):
+                out[kind] = dict(value)
+        return out
+
+    def _optional(self, kind: str, stage: Stage, name: str) -> Any:
+        """``stage.name()`` if the stage has it; None (logged) if it raised: a stage's report
+        must not end the stream."""
+        method = getattr(stage, name, None)
+        if method is None:
+            return None
+        try:
+            return method()
+        except Exception as err:
+            self.errors += 1
+            if self.errors == 1 or self.errors % LOG_EVERY == 0:
+                log.exception("stage_error", stage=kind, call=name, errors=self.errors,
+                              error=f"{type(err).__name__}: {err}")
+            return None
+
+    def close(self) -> None:
+        """Close the stages that hold something (errors are the caller's to log)."""
+        errors = []
+        for stage in self.stages:
+            close = getattr(stage, "close", None)
+            if close is not None:
+                try:
+                    close()
+                except Exception as err:  # the others still close
+                    errors.append(err)
+        if errors:
+            raise errors[0]
+
     def unavailable(self, frame: SensorFrame) -> set[str]:
         """Names of the sensors the model may not use in ``frame`` (a processed frame)."""
         available = frame.available
@@ -113,10 +185,13 @@ class StageChain:
 
 
 def build_stages(config: Config, capture_names: Sequence[str],
-                 model_names: Sequence[str] | None = None) -> StageChain:
+                 model_names: Sequence[str] | None = None, *, live: bool = False,
+                 controllers: Callable[[], Sequence[ControllerInfo]] = _no_controllers,
+                 ) -> StageChain:
     """The chain for frames in ``capture_names`` order feeding a model that reads
     ``model_names`` (None: no model, e.g. ``capture``; the order stays as captured): the
-    selection first, then every registered stage by its ``order``."""
+    selection first, then every registered stage by its ``order``. ``live`` and
+    ``controllers`` go to the stages' :class:`StageContext`."""
     from .select import SensorSelection
 
     capture = tuple(capture_names)
@@ -125,7 +200,7 @@ def build_stages(config: Config, capture_names: Sequence[str],
     slot_of = _slots(config, capture)
     context = StageContext(capture_names=capture, sensor_names=names,
                            slots=tuple(slot_of[n] for n in names),
-                           rate_hz=config.capture.rate_hz)
+                           rate_hz=config.capture.rate_hz, live=live, controllers=controllers)
     kinds = stage_kinds()
     stages: list[Stage] = [selection]
     stages.extend(_REGISTRY[kind][1](config, context) for kind in kinds)
@@ -139,14 +214,33 @@ def _slots(config: Config, names: tuple[str, ...]) -> dict[str, int]:
     return {n: by_segment.get(n, i // 2) for i, n in enumerate(names)}
 
 
-def offline_stages(sensor_names: Sequence[str], config: Config | None = None) -> StageChain:
-    """The chain ``eval`` and ``export`` run over a recording replayed in the model's own
+def offline_stages(sensor_names: Sequence[str], recording: Recording | None = None,
+                   config: Config | None = None) -> StageChain:
+    """The chain ``eval`` and ``export`` run over ``recording`` replayed in the model's own
     sensor order (``sensor_names``), with ``config`` (default: the built-in one)."""
     if config is None:
         from ..config import parse_config
 
         config = parse_config({})
-    return build_stages(config, sensor_names, sensor_names)
+    found = recording_controllers(recording) if recording is not None else ()
+    return build_stages(config, sensor_names, sensor_names, controllers=lambda: found)
+
+
+def recording_controllers(recording: Recording) -> tuple[ControllerInfo, ...]:
+    """The controllers of a recording: device ``i`` in slot ``i``, by its recorded address."""
+    return tuple(ControllerInfo(i, (dev.info.serial or "").upper() or None, True)
+                 for i, dev in enumerate(recording.devices))
+
+
+def link_controllers(links: Sequence[Any]) -> Callable[[], tuple[ControllerInfo, ...]]:
+    """``controllers()`` of running capture links (``ControllerLink``; the list is read at each
+    call, so links a replay pass replaces are seen)."""
+
+    def controllers() -> tuple[ControllerInfo, ...]:
+        return tuple(ControllerInfo(lk.slot, (lk.serial or "").upper() or None,
+                                    bool(lk.connected)) for lk in links)
+
+    return controllers
 
 
 def model_inputs(frames: Sequence[SensorFrame], chain: StageChain
