@@ -17,6 +17,7 @@ from daemon_support import RECORDING, run_simulated
 from wiimocapd.capture.snapshot import SensorFrame
 from wiimocapd.config import Config, parse_config
 from wiimocapd.daemon import load_fitted_model
+from wiimocapd.layout import DEFAULT_LAYOUT
 from wiimocapd.model.runtime import frame_availability
 from wiimocapd.signals import daemon_signals, hold_reloads
 from wiimocapd.stages import (
@@ -129,17 +130,17 @@ def test_registered_stages_follow_the_selection_in_their_order(registered) -> No
 
 
 def test_offline_commands_run_the_chain_the_tick_runs(registered) -> None:
-    from wiimocapd.sensors.sync_take import replay_frames
+    from wiimocapd.synthesis.sync_take import replay_frames
     from wiimocapd.transports.recording import read_recording
 
     frames = replay_frames(read_recording(RECORDING))
-    X, av = model_inputs(frames, offline_stages(NAMES))
+    X, av = model_inputs(frames, offline_stages(DEFAULT_LAYOUT))
     np.testing.assert_array_equal(X, np.stack([f.accel_g for f in frames]).reshape(len(frames),
                                                                                   -1))
     np.testing.assert_array_equal(av, frame_availability(
         np.stack([f.connected for f in frames]), np.stack([f.ticks_since_fresh for f in frames])))
     stages_base.register_stage("blindfold", order=10)(Blindfold)
-    _, hidden = model_inputs(frames, offline_stages(NAMES))
+    _, hidden = model_inputs(frames, offline_stages(DEFAULT_LAYOUT))
     assert not hidden[:, NAMES.index("forearm_l")].any()
     np.testing.assert_array_equal(np.delete(hidden, 0, axis=1), np.delete(av, 0, axis=1))
 
@@ -256,7 +257,7 @@ def test_offline_controllers_are_the_recordings_devices(registered) -> None:
     Reporter.instances.clear()
     stages_base.register_stage("reporter", order=10)(Reporter)
     rec = read_recording(RECORDING)
-    chain = offline_stages(NAMES, rec)
+    chain = offline_stages(DEFAULT_LAYOUT, rec)
     (rep,) = Reporter.instances
     assert not rep.context.live
     assert [(c.slot, c.address) for c in rep.context.controllers()] == [

@@ -87,7 +87,7 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
                 raise ConfigError(f"--offset: expected auto or seconds, got {offset!r}") from err
     if not frames:
         raise ConfigError(f"{hid}: the recording holds no frames")
-    X, av = model_inputs(frames, offline_stages(model.sensor_names, rec))
+    X, av = model_inputs(frames, offline_stages(model.layout, rec))
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
     # the live path frame by frame (timed); with --smooth causal its output is the estimate

@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     frames = replay_frames(recording, model.layout)
     if not frames:
         raise ConfigError(f"{args.hid}: the recording holds no frames")
-    X, av = model_inputs(frames, offline_stages(model.sensor_names, recording))
+    X, av = model_inputs(frames, offline_stages(model.layout, recording))
     q = model.predict(X, av, smooth=args.smooth)
     js = next((j for j in (JOINTS_18, JOINTS_19) if j.joints == model.joint_names), None)
     if js is None:

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from ..capture.snapshot import SensorFrame
     from ..config import Config
+    from ..layout import SensorLayout
     from ..transports.recording import Recording
 
 
@@ -184,21 +185,24 @@ class StageChain:
         return {n for n, ok in zip(self.context.sensor_names, available, strict=True) if not ok}
 
 
-def build_stages(config: Config, capture_names: Sequence[str],
+def build_stages(config: Config, capture: Sequence[str] | SensorLayout,
                  model_names: Sequence[str] | None = None, *, live: bool = False,
                  controllers: Callable[[], Sequence[ControllerInfo]] = _no_controllers,
                  ) -> StageChain:
-    """The chain for frames in ``capture_names`` order feeding a model that reads
-    ``model_names`` (None: no model, e.g. ``capture``; the order stays as captured): the
-    selection first, then every registered stage by its ``order``. ``live`` and
-    ``controllers`` go to the stages' :class:`StageContext`."""
+    """The chain for frames in ``capture`` order (sensor names in controller-slot order, or a
+    layout giving each sensor's slot) feeding a model that reads ``model_names`` (None: no
+    model, e.g. ``capture``; the order stays as captured): the selection first, then every
+    registered stage by its ``order``. ``live`` and ``controllers`` go to the stages'
+    :class:`StageContext`."""
+    from ..layout import SensorLayout, slot_layout
     from .select import SensorSelection
 
-    capture = tuple(capture_names)
-    names = tuple(model_names) if model_names is not None else capture
-    selection = SensorSelection(capture, names)
-    slot_of = _slots(config, capture)
-    context = StageContext(capture_names=capture, sensor_names=names,
+    layout = capture if isinstance(capture, SensorLayout) else slot_layout(capture)
+    captured = layout.names
+    names = tuple(model_names) if model_names is not None else captured
+    selection = SensorSelection(captured, names)
+    slot_of = {s.name: s.slot for s in layout.sensors}
+    context = StageContext(capture_names=captured, sensor_names=names,
                            slots=tuple(slot_of[n] for n in names),
                            rate_hz=config.capture.rate_hz, live=live, controllers=controllers)
     kinds = stage_kinds()
@@ -207,23 +211,16 @@ def build_stages(config: Config, capture_names: Sequence[str],
     return StageChain(stages, context, ["select", *kinds])
 
 
-def _slots(config: Config, names: tuple[str, ...]) -> dict[str, int]:
-    """Controller slot of each sensor: from ``[[controllers.slot]]`` where it names the sensor,
-    else by frame position (slot ``i`` carries sensors ``2i`` and ``2i+1``)."""
-    by_segment = {seg: s.slot for s in config.controllers.slots for seg in (s.remote, s.nunchuk)}
-    return {n: by_segment.get(n, i // 2) for i, n in enumerate(names)}
-
-
-def offline_stages(sensor_names: Sequence[str], recording: Recording | None = None,
+def offline_stages(layout: SensorLayout, recording: Recording | None = None,
                    config: Config | None = None) -> StageChain:
-    """The chain ``eval`` and ``export`` run over ``recording`` replayed in the model's own
-    sensor order (``sensor_names``), with ``config`` (default: the built-in one)."""
+    """The chain ``eval`` and ``export`` run over ``recording`` replayed in a model's own
+    sensor layout, with ``config`` (default: the built-in one)."""
     if config is None:
         from ..config import parse_config
 
         config = parse_config({})
     found = recording_controllers(recording) if recording is not None else ()
-    return build_stages(config, sensor_names, sensor_names, controllers=lambda: found)
+    return build_stages(config, layout, layout.names, controllers=lambda: found)
 
 
 def recording_controllers(recording: Recording) -> tuple[ControllerInfo, ...]:
