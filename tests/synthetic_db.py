@@ -7,14 +7,14 @@ import numpy as np
 from wiimocapd.training.dataset import Database
 from wiimocapd.layout import DEFAULT_LAYOUT
 from wiimocapd.skeleton import quat
+from wiimocapd.skeleton.canonical import canonical_body
 from wiimocapd.skeleton.kinematics import Skeleton
 from wiimocapd.skeleton.jointset import JOINTS_18
 
 
 def skeleton() -> Skeleton:
-    offs = np.tile([0.0, 0.1, 0.0], (JOINTS_18.n_joints, 1))
-    offs[0] = [0.0, 0.9, 0.0]
-    return Skeleton(JOINTS_18.joints, JOINTS_18.parents, offs)
+    """The canonical body: poses here are canonical, so models trained on them convert nothing."""
+    return canonical_body(JOINTS_18.joints, JOINTS_18.parents)
 
 
 def synthetic_db(n_clips: int = 4, frames: int = 150, seed: int = 0,

@@ -166,7 +166,7 @@ def clip_truths(test: Database) -> list[np.ndarray]:
 def live_grid(model: PoseModel, test: Database) -> np.ndarray:
     """(len(LIVE_CUTOFFS), 3): angle error, jitter ratio and lag (ms) of the causal filter at
     each cutoff, over the fold's clips (angle: all frames; jitter and lag: clip means)."""
-    sk = model.skeleton()
+    sk = model.source_skeleton  # the raw outputs and the database share its space
     raws, gts = clip_raws(model, test), clip_truths(test)
     own = model.causal_cutoff_hz
     out = []

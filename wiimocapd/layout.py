@@ -44,8 +44,8 @@ class SensorSpec:
     fraction : float
         Position along the bone from ``joint`` (0) to ``child`` (1).
     face : tuple of 3 floats
-        Direction the button face points, in the bone's local frame; only its part
-        perpendicular to the bone counts.
+        Direction the button face points, in the segment's canonical frame (the T-pose,
+        ``skeleton.canonical``); only its part perpendicular to the bone counts.
     standoff_m : float
         Distance of the sensor from the bone axis along ``face`` (limb radius).
     """
@@ -159,16 +159,17 @@ class Limb:
 
 
 #: The paper's layout (figure 2): a Wii Remote on each forearm and shin, its Nunchuk on the cable
-#: on the upper arm or thigh. ``face`` is in each bone's local frame of the shipped mocap skeleton
-#: (bones along local X, Maya style; see :func:`tpose_layout` for skeletons whose rest pose is a
-#: T-pose): on the arms it is local +Y on the left / -Y on the right, the lateral side of a hanging
-#: arm (the back of the forearm with the palm turned to the thigh); on the legs local +Z / -Z, the
-#: front of the thigh and shin.
+#: on the upper arm or thigh. ``face`` is in each segment's canonical frame (``skeleton.canonical``:
+#: the T-pose, palms down): on the arms +Y, up in the T-pose, which is the lateral side of a
+#: hanging arm (the back of the forearm with the palm turned to the thigh); on the legs +Z, the
+#: front of the thigh and shin. (In the shipped mocap skeleton's own bone frames that is local
+#: +Y on the left arm and -Y on the right, +Z / -Z on the legs: the placement the bundled model
+#: was trained with.)
 DEFAULT_LAYOUT = SensorLayout("xie2008-8", (
     *_limb("l", 0, "UpperArm", "LowerArm", "Hand", "forearm_l", "upperarm_l", (0.0, 1.0, 0.0)),
-    *_limb("r", 1, "UpperArm", "LowerArm", "Hand", "forearm_r", "upperarm_r", (0.0, -1.0, 0.0)),
+    *_limb("r", 1, "UpperArm", "LowerArm", "Hand", "forearm_r", "upperarm_r", (0.0, 1.0, 0.0)),
     *_limb("l", 2, "UpperLeg", "LowerLeg", "Foot", "shin_l", "thigh_l", (0.0, 0.0, 1.0)),
-    *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, -1.0)),
+    *_limb("r", 3, "UpperLeg", "LowerLeg", "Foot", "shin_r", "thigh_r", (0.0, 0.0, 1.0)),
 ))
 
 
@@ -198,22 +199,3 @@ def slot_layout(names: Sequence[str], base: SensorLayout = DEFAULT_LAYOUT) -> Se
         spec = base.sensors[base.index(name)]
         out.append(SensorSpec(**{**asdict(spec), "kind": SLOT_KINDS[i % 2], "slot": i // 2}))
     return SensorLayout(base.name, tuple(out))
-
-
-def tpose_layout(layout: SensorLayout, rest_global_rotations: NDArray[np.float64],
-                 joint_names: tuple[str, ...]) -> SensorLayout:
-    """The same placement for a skeleton whose rest pose is a T-pose facing +Z (CMU style).
-
-    In a T-pose with palms down the back of the forearm faces up (+Y); lowering the arm turns
-    that into the lateral side, which is where the default layout puts the button face. Legs
-    face forward (+Z). The world directions are expressed in each bone's rest frame.
-    """
-    from scipy.spatial.transform import Rotation
-
-    out = []
-    for s in layout.sensors:
-        world = (0.0, 1.0, 0.0) if "arm" in s.name else (0.0, 0.0, 1.0)
-        q = rest_global_rotations[list(joint_names).index(s.joint)]
-        local = Rotation.from_quat([q[1], q[2], q[3], q[0]]).inv().apply(world)
-        out.append(SensorSpec(**{**asdict(s), "face": tuple(float(v) for v in local)}))
-    return SensorLayout(layout.name + "-tpose", tuple(out))

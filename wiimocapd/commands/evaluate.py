@@ -5,10 +5,13 @@ Recordings (--hid) are paired with the ground-truth clips (--bvh, e.g. the CLIP.
 `wiimocapd synth` writes) in order. Recording frames come from the real capture pipeline
 (`replay_frames`). Recording time = mocap time + offset, the offset read from the recording's
 "offset_s:" comment (written by `wiimocapd synth`), else 0, or found from the fist strikes with
---offset auto, or given in seconds. Metrics per clip and overall (see wiimocapd.model.metrics):
+--offset auto, or given in seconds. The ground truth may be of any skeleton: estimate and
+ground truth are compared in the canonical T-pose space (wiimocapd.skeleton.canonical).
+Metrics per clip and overall (see wiimocapd.model.metrics):
 frames, angle_err_deg (mean local geodesic joint angle error, root without heading),
 rms_eq4_rad (the paper's Eq. 4 over ZXY Euler angles, wrapped), pos_err_cm (root-aligned, heading
-from ground truth), jitter_ratio, lag_ms (how far the poses trail the motion, docs/model.md),
+from ground truth, on the canonical body with the ground truth's bone lengths), jitter_ratio,
+lag_ms (how far the poses trail the motion, docs/model.md),
 predict_ms_p50/p99 (streaming step time). ``--smooth causal`` evaluates the live path itself:
 the streaming estimator's output frame by frame, what the daemon publishes with the model's
 own filter.
@@ -67,6 +70,7 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     from ..stages import model_inputs, offline_stages
     from ..synthesis.sync_take import replay_frames, sync_recording
     from ..synthesis.takes import load_take
+    from ..skeleton.canonical import canonical_body
     from ..transports.recording import read_recording
 
     take = load_take(bvh)
@@ -107,7 +111,9 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     if len(ti) < 4:
         raise ConfigError(f"{hid}: fewer than 4 frames overlap the ground truth {bvh}")
     est, gt = est_all[ri], take.pose.local_rotations[ti]
-    m = clip_metrics(take.skeleton, est, gt, rate, times)
+    body = canonical_body(take.skeleton.names, take.skeleton.parents,
+                          take.skeleton.bone_lengths())
+    m = clip_metrics(body, est, gt, rate, times)
     return {"clip": take.name.removesuffix(".gt"), **m}, est, gt
 
 

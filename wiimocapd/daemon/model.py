@@ -23,7 +23,7 @@ from ..layout import slot_layout
 from ..publish import wire
 
 if TYPE_CHECKING:
-    from ..skeleton.kinematics import Skeleton
+    from ..skeleton.skeleton import Skeleton
 
 log = structlog.get_logger("wiimocapd.daemon")
 
@@ -149,15 +149,11 @@ def fit_model(model: Any, path: Path, sensor_names: Sequence[str]) -> FittedMode
                          f" (model: {', '.join(wanted)}; configured [[controllers.slot]]: "
                          f"{', '.join(names)})")
     perm = np.array([names.index(n) for n in wanted], dtype=np.int64)
+    skeleton = model.skeleton  # the canonical T-pose body the poses refer to
     try:
-        message = wire.skeleton_message(joints=list(model.joint_names), parents=list(model.parents),
-                                        offsets=np.asarray(model.offsets_m))
+        message = wire.skeleton_message_of(skeleton)
     except WiimocapError as err:
         raise ModelError(f"{path}: skeleton unusable on the wire: {err}") from err
-    try:
-        skeleton = model.skeleton()
-    except (ValueError, TypeError, KeyError) as err:
-        raise ModelError(f"{path}: skeleton unusable: {err}") from err
     return FittedModel(model, path, perm, skeleton, int(message["joints_version"]))
 
 

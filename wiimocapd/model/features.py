@@ -28,6 +28,7 @@ __all__ = [
     "UP",
     "STD_FLOOR_G",
     "tilt_only",
+    "strip_heading_y",
     "reference_rotations",
     "encode_poses",
     "decode_poses",
@@ -81,7 +82,7 @@ def decode_poses(
     else:
         ok = (n > 1e-9)[..., None]
         q = np.where(ok, v / np.where(ok, n[..., None], 1.0), reference[None])
-    q[:, 0] = _strip_heading_y(q[:, 0])
+    q[:, 0] = strip_heading_y(q[:, 0])
     d = np.einsum("nji,ji->nj", q, reference)
     if (d < 0).any():
         q[d < 0] *= -1.0
@@ -102,14 +103,14 @@ def _decode_pose(vector: NDArray[np.float64], reference: NDArray[np.float64]
     else:
         ok = (n > 1e-9)[:, None]
         q = np.where(ok, q / np.where(ok, n[:, None], 1.0), reference)
-    q[0] = _strip_heading_y(q[:1])[0]
+    q[0] = strip_heading_y(q[:1])[0]
     d = (q * reference) @ _ONES4
     if d.min() < 0:
         q[d < 0] *= -1.0
     return q
 
 
-def _strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
+def strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """``remove_heading`` for world up = +Y, inlined for the per-frame path: with the twist
     h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0. One frame is done in
     Python floats (same IEEE operations as the vectorised path, so identical results)."""

@@ -8,8 +8,13 @@ are one ``.npz`` of numeric arrays plus a JSON header (format ``wiimocapd.pose_m
 Input is always the full 60 Hz frame of the model's layout (``sensor_names``, x/y/z in g per
 sensor, i.e. ``3 * len(sensor_names)`` columns) and a per-sensor availability mask; a model
 trained on fewer sensors (``used_sensors``) ignores the others. Output: unit quaternions
-``[w, x, y, z]`` (n, J, 4), local rotations in ``joint_names`` order, the root (joint 0) as a
-tilt-only global rotation (no heading: ``header["root_tilt_only"] is True``).
+``[w, x, y, z]`` (n, J, 4), canonical local rotations (relative to the T-pose of
+``wiimocapd.skeleton.canonical``) in ``joint_names`` order, the root (joint 0) as a tilt-only
+global rotation (no heading: ``header["root_tilt_only"] is True``). The header's ``jointset``
+is the :class:`~wiimocapd.skeleton.skeleton.Skeleton` the method's raw outputs are relative to
+(``source_skeleton``): canonical for models trained now, the shipped mocap's bind pose for
+older files such as the bundled model; its rest offsets map them into the canonical space at
+this boundary, exactly (``canonical=False`` gives the raw outputs).
 
 Smoothing (applied to the hemisphere-aligned pose vector, then renormalised):
 ``"offline"`` zero-phase Butterworth (``sosfiltfilt``, no lag, whole sequences only),
@@ -38,7 +43,12 @@ from wiimocapd.model.io import load_model, save_model
 from wiimocapd.model.methods import METHODS, PoseMethod
 from wiimocapd.model.smoothing import CausalLowPass, ZeroPhaseLowPass
 from wiimocapd.layout import SensorLayout
-from wiimocapd.skeleton.kinematics import Skeleton
+from wiimocapd.skeleton.canonical import (
+    canonical_skeleton,
+    conversion_matrices,
+    ensure_rest_offsets,
+)
+from wiimocapd.skeleton.skeleton import Skeleton
 
 __all__ = ["MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep", "StreamingEstimator",
            "frame_availability", "load_pose_model"]
@@ -76,6 +86,34 @@ class StreamStep:
     flags: tuple[str, ...]
 
 
+def _canonical_layout(layout: SensorLayout, skeleton: Skeleton) -> SensorLayout:
+    """The layout with its button faces in the canonical segment frames (a model file stores
+    them in the frames of its own skeleton, like its rotations)."""
+    if skeleton.is_canonical or skeleton.rest_offsets is None:
+        return layout
+    from dataclasses import replace
+
+    from wiimocapd.skeleton import quat
+    from wiimocapd.skeleton.canonical import BONE_DIRECTIONS
+
+    out = []
+    for spec in layout.sensors:
+        if spec.joint not in skeleton.names or spec.joint not in BONE_DIRECTIONS:
+            out.append(spec)
+            continue
+        a = skeleton.rest_offsets[skeleton.names.index(spec.joint)]
+        face = quat.rotate(quat.conjugate(a), np.asarray(spec.face, dtype=np.float64))
+        bone = np.asarray(BONE_DIRECTIONS[spec.joint])
+        face = face - face.dot(bone) * bone
+        n = float(np.linalg.norm(face))
+        if n < 1e-6:
+            out.append(spec)
+            continue
+        x, y, z = (round(float(v), 6) + 0.0 for v in face / n)
+        out.append(replace(spec, face=(x, y, z)))
+    return SensorLayout(layout.name, tuple(out))
+
+
 class PoseModel:
     """A trained pose model (see the module docstring for the input/output contract)."""
 
@@ -84,11 +122,14 @@ class PoseModel:
         self._method = method
         self.header = header
         self.method = str(header["method"])
-        js = header["jointset"]
-        self.joint_names: tuple[str, ...] = tuple(js["joints"])
-        self.parents: tuple[int, ...] = tuple(int(p) for p in js["parents"])
-        self.offsets_m = np.asarray(js["offsets_m"], dtype=np.float64)
-        self.layout = SensorLayout.from_json(header["layout"])
+        #: the skeleton the method's raw outputs are relative to (from the header)
+        self.source_skeleton: Skeleton = ensure_rest_offsets(Skeleton.from_json(header["jointset"]))
+        #: the skeleton of what predict/stream return: the same body in the canonical T-pose
+        self.skeleton: Skeleton = canonical_skeleton(self.source_skeleton)
+        self._to_canonical = (None if self.source_skeleton.is_canonical
+                              else conversion_matrices(self.source_skeleton))
+        self.layout = _canonical_layout(SensorLayout.from_json(header["layout"]),
+                                        self.source_skeleton)
         self.sensor_names: tuple[str, ...] = self.layout.names
         self.used_sensors: tuple[str, ...] = tuple(header["used_sensors"])
         self._used_idx = np.array([self.sensor_names.index(s) for s in self.used_sensors])
@@ -107,6 +148,20 @@ class PoseModel:
     # -- properties -----------------------------------------------------------------------------
 
     @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Joint names in output order (``skeleton.names``)."""
+        return self.skeleton.names
+
+    @property
+    def parents(self) -> tuple[int, ...]:
+        return self.skeleton.parents
+
+    @property
+    def offsets_m(self) -> NDArray[np.float64]:
+        """The canonical body's offsets (metres): ``skeleton.offsets``."""
+        return self.skeleton.offsets
+
+    @property
     def n_sensors(self) -> int:
         return len(self.sensor_names)
 
@@ -114,14 +169,16 @@ class PoseModel:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def skeleton(self) -> Skeleton:
-        """The joint-set skeleton (metres) the model was trained on, for FK and BVH export."""
-        js = self.header["jointset"]
-        ends = js.get("end_sites_m") or [None] * self.n_joints
-        return Skeleton(self.joint_names, self.parents, self.offsets_m,
-                        np.asarray(js.get("rest_rotations") or np.tile([1.0, 0, 0, 0],
-                                                                      (self.n_joints, 1))),
-                        tuple(None if e is None else np.asarray(e, float) for e in ends))
+    def to_canonical(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Raw method outputs (n, J, 4) → canonical rotations, root kept tilt-only."""
+        if self._to_canonical is None:
+            return q
+        if len(q) == 1:  # the live path: one matmul of 18 4x4 blocks
+            out = np.matmul(self._to_canonical, q[0][:, :, None])[None, :, :, 0]
+        else:
+            out = np.einsum("jab,njb->nja", self._to_canonical, q)
+        out[:, 0] = F.strip_heading_y(out[:, 0])
+        return out
 
     # -- batch ----------------------------------------------------------------------------------
 
@@ -164,9 +221,8 @@ class PoseModel:
             V[some], cl[some] = self._method.predict(W[some], au[some])
         return V, cl, au
 
-    def predict(
-        self, X: Any, available: Any = None, smooth: str = "offline"
-    ) -> NDArray[np.float64]:
+    def predict(self, X: Any, available: Any = None, smooth: str = "offline",
+                canonical: bool = True) -> NDArray[np.float64]:
         """Poses (n, J, 4) for a sequence of frames X (n, 3 * n_sensors) in g.
 
         Parameters
@@ -177,6 +233,8 @@ class PoseModel:
         available : bool array (n, n_sensors), optional
             False where a sensor is missing (its values are ignored); default all True.
         smooth : {"offline", "causal", "none"}
+        canonical : bool
+            False: the method's raw outputs, relative to ``source_skeleton``.
         """
         if smooth not in ("offline", "causal", "none"):
             raise ValueError(f'smooth: expected "offline", "causal" or "none", got {smooth!r}')
@@ -185,7 +243,8 @@ class PoseModel:
             return np.zeros((0, self.n_joints, 4))
         V, _, _ = self._raw(Xa, av)
         V = self._smooth(V, smooth)
-        return F.decode_poses(V, self.reference)
+        q = F.decode_poses(V, self.reference)
+        return self.to_canonical(q) if canonical else q
 
     def _smooth(self, V: NDArray[np.float64], smooth: str) -> NDArray[np.float64]:
         if smooth == "offline" and self.cutoff_hz > 0:
@@ -306,7 +365,7 @@ class StreamingEstimator:
             v, c = m.prior.copy(), -1
         if self._filter is not None:
             v = self._filter(v)
-        q = F.decode_poses(v[None], m.reference)[0]
+        q = m.to_canonical(F.decode_poses(v[None], m.reference))[0]
         flags: tuple[str, ...] = ()
         if not all_av:
             flags = ("sensor_missing",) if au.any() else ("sensor_missing", "no_sensors")
@@ -340,6 +399,7 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
         nj = len(js["joints"])
         if len(js["parents"]) != nj or np.asarray(js["offsets_m"]).shape != (nj, 3):
             raise bad("joint set: names, parents and offsets disagree")
+        Skeleton.from_json(js)
         layout = SensorLayout.from_json(header["layout"])
         used = list(header["used_sensors"])
         if not used or any(u not in layout.names for u in used):
@@ -374,7 +434,6 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
             if not hz < model.rate_hz / 2:  # also refuses NaN; <= 0 is "none", as always
                 raise bad(f"smoothing {key}: expected a cutoff below Nyquist "
                           f"({model.rate_hz / 2:g} Hz) or 0 (none), got {hz:g}")
-        model.skeleton()
         # a dry run: shapes inside the method must agree with the joint set, and the live
         # estimator (its window buffers, the compiled step) must build and step
         q = model.predict(np.tile(mu.mean(), (2, 3 * len(layout))), smooth="none")

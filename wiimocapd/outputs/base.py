@@ -15,7 +15,7 @@ from ..errors import WiimocapError
 if TYPE_CHECKING:
     from ..config import Config
     from ..publish.wire import ControllerStatus
-    from ..skeleton.kinematics import Skeleton
+    from ..skeleton.skeleton import Skeleton
 
 
 class OutputFailed(WiimocapError):

@@ -34,7 +34,7 @@ from .base import OutputEnv, OutputFailed, PoseFrame, StatusFrame
 from .registry import Problem, register_output
 
 if TYPE_CHECKING:
-    from ..skeleton.kinematics import Skeleton
+    from ..skeleton.skeleton import Skeleton
 
 log = structlog.get_logger("wiimocapd.daemon")
 
@@ -214,9 +214,7 @@ class ZmqOutput:
 
     def send_skeleton(self, skeleton: Skeleton) -> None:
         """Sent with the next status or pose (the beacon re-sends it every second)."""
-        self._skeleton = wire.skeleton_message(joints=list(skeleton.names),
-                                               parents=list(skeleton.parents),
-                                               offsets=skeleton.offsets)
+        self._skeleton = wire.skeleton_message_of(skeleton)
 
     def _publish(self, topic: str, body: Mapping[str, Any]) -> None:
         assert self._pub is not None

@@ -372,6 +372,23 @@ def skeleton_message(
     }
 
 
+def skeleton_message_of(skeleton: Any) -> dict[str, Any]:
+    """The ``skeleton`` message of a :class:`~wiimocapd.skeleton.skeleton.Skeleton` (metres).
+
+    The fields of :func:`skeleton_message`, plus (additive, wire version 1): ``rest`` —
+    ``"tpose"`` when the rotations are canonical (every rest rotation identity, the body in the
+    T-pose: Y up, facing +Z, left arm along +X), else ``"bind"``; ``rest_rotations`` (n, 4) the
+    local rotations of that rest pose; ``end_sites`` per joint the end-site offset (3,) or None
+    (head, hands, feet)."""
+    body = skeleton_message(joints=list(skeleton.names), parents=list(skeleton.parents),
+                            offsets=skeleton.offsets)
+    body["rest"] = "tpose" if skeleton.is_canonical else "bind"
+    body["rest_rotations"] = _rows(skeleton.rest_rotations, 4, "rest_rotations")
+    body["end_sites"] = [None if e is None else _rows([e], 3, f"end_sites[{i}]")[0]
+                         for i, e in enumerate(skeleton.end_sites)]
+    return body
+
+
 # ------------------------------------------------------------------------------ encode/decode
 
 

@@ -1,5 +1,8 @@
 """Skeletons and poses: BVH I/O, quaternions ``[w, x, y, z]``, forward kinematics, 18-joint set.
 
+``skeleton.Skeleton`` is the one skeleton type; ``canonical`` maps any humanoid skeleton onto the
+canonical T-pose space every pose is expressed in; ``retarget`` writes poses onto any BVH skeleton.
+
 Pure numpy/scipy; the only file I/O is ``read_bvh``/``write_bvh``/``load_motion``.
 """
 

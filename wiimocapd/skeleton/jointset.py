@@ -236,6 +236,11 @@ CONVENTIONS: dict[str, Mapping[str, str]] = {
 }
 """Set-joint → source-joint names of the known BVH conventions, covering ``JOINTS_19``.
 
+A convention is all a new skeleton needs: ``canonical.with_rest_offsets`` maps its joint-set
+skeleton onto the canonical T-pose from its bind pose (or, for ``bandai`` only, whose bind pose is
+not a body pose, from the stance and hinges ``canonical.STANCES`` / ``HINGES`` record under the
+same name).
+
 ``bandai``: the shared database (``joint_Root`` above ``Hips`` and ``Toes_*`` are composed/ignored).
 ``cmu-motionbuilder``: CMU conversions with MotionBuilder names (``LHipJoint``, ``LowerBack``,
 ``Neck1``, fingers are composed/ignored when present). ``cmu-daz``: the Daz-friendly conversions

@@ -17,7 +17,7 @@ Conventions:
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +25,7 @@ from scipy.interpolate import CubicSpline
 
 from wiimocapd.skeleton import quat
 from wiimocapd.skeleton.bvh import BVHClip, BVHJoint, read_bvh
+from wiimocapd.skeleton.skeleton import Skeleton
 
 __all__ = [
     "Skeleton",
@@ -40,81 +41,6 @@ __all__ = [
 ]
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
-
-
-@dataclass(frozen=True, eq=False)
-class Skeleton:
-    """Joint names, tree and bone offsets: the fixed part of a motion."""
-
-    names: tuple[str, ...]
-    parents: tuple[int, ...]
-    """Parent index per joint, -1 for the root (joint 0); every parent comes before its children."""
-    offsets: NDArray[np.float64]
-    """Shape (n_joints, 3): translation from the parent joint in the parent's frame (clip units)."""
-    rest_rotations: NDArray[np.float64] = field(default=None)  # type: ignore[arg-type]
-    """Shape (n_joints, 4): local rotations of the rest pose (identity for BVH)."""
-    end_sites: tuple[NDArray[np.float64] | None, ...] = ()
-    """Per joint the End Site offset (3,) or None; empty means none anywhere."""
-
-    def __post_init__(self) -> None:
-        n = len(self.names)
-        offsets = np.asarray(self.offsets, dtype=np.float64)
-        if offsets.shape != (n, 3):
-            raise ValueError(f"offsets must have shape ({n}, 3), got {offsets.shape}")
-        if len(self.parents) != n or n == 0:
-            raise ValueError(f"need one parent per joint ({n} names, {len(self.parents)} parents)")
-        if self.parents[0] != -1 or any(
-            not (0 <= p < j) for j, p in enumerate(self.parents) if j > 0
-        ):
-            raise ValueError(
-                "joint 0 must be the only root and every parent must precede its child"
-            )
-        if len(set(self.names)) != n:
-            raise ValueError("joint names must be unique")
-        rest = (
-            quat.identity(n)
-            if self.rest_rotations is None
-            else np.asarray(self.rest_rotations, float)
-        )
-        if rest.shape != (n, 4):
-            raise ValueError(f"rest_rotations must have shape ({n}, 4), got {rest.shape}")
-        ends = tuple(self.end_sites) if self.end_sites else (None,) * n
-        if len(ends) != n:
-            raise ValueError(f"end_sites must have {n} entries, got {len(ends)}")
-        object.__setattr__(self, "names", tuple(self.names))
-        object.__setattr__(self, "parents", tuple(int(p) for p in self.parents))
-        object.__setattr__(self, "offsets", offsets)
-        object.__setattr__(self, "rest_rotations", quat.normalize(rest))
-        object.__setattr__(
-            self,
-            "end_sites",
-            tuple(None if e is None else np.asarray(e, dtype=np.float64) for e in ends),
-        )
-
-    @property
-    def n_joints(self) -> int:
-        """Number of joints."""
-        return len(self.names)
-
-    def index(self, name: str) -> int:
-        """Index of joint ``name`` (KeyError naming the joint if absent)."""
-        try:
-            return self.names.index(name)
-        except ValueError:
-            raise KeyError(f"no joint {name!r} in skeleton") from None
-
-    def children(self, j: int) -> list[int]:
-        """Indices of the direct children of joint ``j``."""
-        return [i for i, p in enumerate(self.parents) if p == j]
-
-    def ancestors(self, j: int) -> list[int]:
-        """Indices from ``j``'s parent up to the root."""
-        out = []
-        p = self.parents[j]
-        while p >= 0:
-            out.append(p)
-            p = self.parents[p]
-        return out
 
 
 @dataclass(eq=False)

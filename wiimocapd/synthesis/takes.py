@@ -1,8 +1,9 @@
 """A mocap take ready for sensor synthesis and training: 60 Hz, joint set, metres.
 
 Loading goes BVH -> Motion (any skeleton) -> resampled to 60 Hz -> projected onto the fixed
-joint set by a joint map -> units converted to metres. Everything downstream (virtual sensors,
-database, model, evaluation) works on :class:`Take`.
+joint set by a joint map -> units converted to metres -> rotations mapped into the canonical
+T-pose space (``skeleton.canonical``). Everything downstream (virtual sensors, database, model,
+evaluation) works on :class:`Take`, so takes of any skeleton mix.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from ..skeleton.jointset import (
     extract_pose,
     skeleton_for_jointset,
 )
-from ..skeleton.kinematics import Skeleton, forward_kinematics, load_motion, resample
+from ..skeleton.canonical import CanonicalError, canonical_skeleton, to_canonical, with_rest_offsets
+from ..skeleton.kinematics import Motion, Skeleton, forward_kinematics, load_motion, resample
 
 RATE_HZ = 60.0
 #: A take is motion capture: at least 10 frames a second (resampling slower clips to 60 Hz
@@ -65,9 +67,13 @@ class Take:
     Attributes
     ----------
     pose : Pose
-        Local rotations (n_frames, n_joints, 4) and root position in metres.
+        Canonical local rotations (n_frames, n_joints, 4) and root position in metres.
     skeleton : Skeleton
-        The joint set's skeleton, offsets in metres.
+        The joint set's canonical skeleton (the source's bone offsets in the canonical frames,
+        rest = T-pose), metres.
+    source_skeleton : Skeleton or None
+        The joint-set skeleton of the source file with its rest offsets (to go back to the
+        source's own rotations with ``canonical.from_canonical``).
     """
 
     name: str
@@ -75,6 +81,7 @@ class Take:
     sha256: str
     pose: Pose
     skeleton: Skeleton
+    source_skeleton: Skeleton | None = None
 
     @property
     def n_frames(self) -> int:
@@ -99,21 +106,27 @@ class Take:
 
 def load_take(path: str | os.PathLike[str], rate_hz: float = RATE_HZ,
               jointset: JointSet = JOINTS_18) -> Take:
-    """Read a BVH clip of any common skeleton as a 60 Hz take in the joint set."""
+    """Read a BVH clip of any common skeleton as a 60 Hz canonical take in the joint set."""
     path = Path(path)
     motion = load_motion(path)
+    return take_from_motion(motion, path.stem, str(path), file_sha256(path), rate_hz, jointset)
+
+
+def take_from_motion(motion: Motion, name: str, source: str, sha256: str,
+                     rate_hz: float = RATE_HZ, jointset: JointSet = JOINTS_18) -> Take:
+    """:func:`load_take` of a motion already in memory (``source`` names it in errors)."""
     joint_map = detect_joint_map(motion.skeleton, jointset)
     ft = motion.frame_time_s
     if ft > MAX_TAKE_FRAME_TIME_S:
         raise BVHError(f"Frame Time {ft:g} s: a take needs motion capture at "
-                       f"{1 / MAX_TAKE_FRAME_TIME_S:g} frames/s or more", str(path), 0)
+                       f"{1 / MAX_TAKE_FRAME_TIME_S:g} frames/s or more", source, 0)
     duration = (motion.n_frames - 1) * ft
     if duration > MAX_TAKE_S:
         raise BVHError(f"the clip lasts {duration:.0f} s, more than a take may "
-                       f"({MAX_TAKE_S:.0f} s): split it", str(path), 0)
+                       f"({MAX_TAKE_S:.0f} s): split it", source, 0)
     if motion.n_frames < 2 or duration * rate_hz + 1 < MIN_TAKE_FRAMES:
         raise BVHError(f"{motion.n_frames} frame(s) over {duration:.3f} s: a take needs at "
-                       f"least {MIN_TAKE_FRAMES} frames at {rate_hz:g} Hz", str(path), 0)
+                       f"least {MIN_TAKE_FRAMES} frames at {rate_hz:g} Hz", source, 0)
     motion60 = resample(motion, rate_hz)
     pose = extract_pose(motion60, joint_map)
     trans = motion.translations() if motion.local_translations is not None else None
@@ -123,10 +136,14 @@ def load_take(path: str | os.PathLike[str], rate_hz: float = RATE_HZ,
     if not np.isfinite(bones).all() or np.count_nonzero(bones > 1e-9) < len(bones) // 2:
         raise BVHError(f"most bones have zero length ({np.count_nonzero(bones <= 1e-9)} of "
                        f"{len(bones)} joints at their parent: OFFSET 0 0 0?), so there are no "
-                       f"limbs to put the sensors on", str(path), 0)
+                       f"limbs to put the sensors on", source, 0)
     scale = units_to_metres(sk)
-    sk = Skeleton(sk.names, sk.parents, sk.offsets * scale, sk.rest_rotations,
-                  tuple(None if e is None else e * scale for e in sk.end_sites))
-    pose = Pose(pose.jointset, pose.local_rotations, pose.root_position * scale,
-                pose.frame_time_s)
-    return Take(path.stem, str(path), file_sha256(path), pose, sk)
+    sk = sk.scaled(scale)
+    try:
+        src = with_rest_offsets(sk, joint_map.name)
+    except CanonicalError as err:
+        raise BVHError(f"cannot map the skeleton onto the canonical humanoid: {err}",
+                       source, 0) from None
+    pose = Pose(pose.jointset, to_canonical(pose.local_rotations, src),
+                pose.root_position * scale, pose.frame_time_s)
+    return Take(name, source, sha256, pose, canonical_skeleton(src), src)

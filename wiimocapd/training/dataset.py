@@ -1,6 +1,8 @@
 """The synchronised motion database of the paper (section 4.1): pairs (sensor frame, pose).
 
-Built from BVH clips with synthesised sensors (every clip goes through the simulated controllers
+Poses are canonical (``skeleton.canonical``): clips of different skeletons mix, and the
+database's skeleton is the first clip's body in the canonical T-pose. Built from BVH clips with
+synthesised sensors (every clip goes through the simulated controllers
 and the real capture pipeline), or from real recordings aligned with their mocap by the fist
 strikes. Stored as ``.npz`` arrays plus a JSON header (joint set, skeleton, sensor layout,
 profile, seed, source files and their hashes); never pickled.
@@ -24,7 +26,8 @@ from ..synthesis.profiles import ErrorProfile, get_profile
 from ..synthesis.synth import frames_for_take, synthesize_session
 from ..synthesis.takes import Take, load_take
 from ..skeleton.jointset import JOINTS_18, Pose
-from ..skeleton.kinematics import Skeleton
+from ..skeleton.canonical import ensure_rest_offsets
+from ..skeleton.skeleton import Skeleton
 
 DATABASE_FORMAT = "wiimocapd.database"
 #: Decompressed size a database may have (the 2,586 clips of mocap-large: ~1.2 GB).
@@ -95,6 +98,9 @@ class Database:
         for d in dbs[1:]:
             if d.skeleton.names != base.skeleton.names or d.layout.names != base.layout.names:
                 raise ModelError("databases differ in joint set or sensor layout")
+            if d.skeleton.is_canonical != base.skeleton.is_canonical:
+                raise ModelError("databases differ in pose space (canonical and not): rebuild "
+                                 "the older one")
         clip, off = [], 0
         for d in dbs:
             clip.append(np.asarray(d.clip, dtype=np.int64) + off)
@@ -111,8 +117,7 @@ class Database:
         return {
             "format": DATABASE_FORMAT,
             "rate_hz": self.rate_hz,
-            "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
-                         "offsets_m": np.asarray(sk.offsets).tolist()},
+            "jointset": sk.to_json(),
             "layout": self.layout.to_json(),
             "profile": self.profile,
             "seed": self.seed,
@@ -132,9 +137,7 @@ class Database:
         # databases of many clips are large; the loader still holds them to 100x the file
         header, arrays = load_model(path, DATABASE_FORMAT, max_bytes=DATABASE_MAX_BYTES)
         try:
-            js = header["jointset"]
-            sk = Skeleton(tuple(js["joints"]), tuple(js["parents"]),
-                          np.asarray(js["offsets_m"], dtype=np.float64))
+            sk = ensure_rest_offsets(Skeleton.from_json(header["jointset"]))
             layout = SensorLayout.from_json(header["layout"])
             db = cls(arrays["sensors_g"], arrays["fresh"], arrays["quats"],
                      arrays["root_position"], arrays["clip"], sk, layout,
@@ -176,7 +179,7 @@ def pairs_from_synthesis(take: Take, *, layout: SensorLayout, profile: ErrorProf
 
 #: Bumped whenever synthesis would give other sensor data for the same clip and seed, so a
 #: database cache written by older code is not reused.
-SYNTH_VERSION = 1
+SYNTH_VERSION = 2  # 2: poses stored in the canonical T-pose space
 
 
 def clip_seed(seed: int, clip_sha256: str, mirror: bool, speed: float) -> int:
@@ -238,12 +241,7 @@ class ClipCache:
             return None
         try:
             header, a = load_model(p, "wiimocapd.clip")
-            js = header["jointset"]
-            sk = Skeleton(tuple(js["joints"]), tuple(js["parents"]),
-                          np.asarray(js["offsets_m"], dtype=np.float64),
-                          np.asarray(js["rest_rotations"], dtype=np.float64),
-                          tuple(None if e is None else np.asarray(e, dtype=np.float64)
-                                for e in js["end_sites"]))
+            sk = Skeleton.from_json(header["jointset"])
             return ((a["sensors_g"], a["fresh"], a["quats"], a["root_position"]),
                     dict(header["clip"]), sk)
         except (ModelError, KeyError, TypeError, ValueError):
@@ -256,11 +254,7 @@ class ClipCache:
         tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp.npz")
         save_model(tmp, dict(zip(("sensors_g", "fresh", "quats", "root_position"), arrays)),
                    {"format": "wiimocapd.clip", "clip": entry,
-                    "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
-                                 "offsets_m": np.asarray(sk.offsets).tolist(),
-                                 "rest_rotations": np.asarray(sk.rest_rotations).tolist(),
-                                 "end_sites": [None if e is None else np.asarray(e).tolist()
-                                               for e in sk.end_sites]}})
+                    "jointset": sk.to_json()})
         os.replace(tmp, p)
 
 
@@ -326,8 +320,8 @@ def build_from_bvh(paths: Sequence[str | os.PathLike[str]], *, profile: str = "r
     parts: list[tuple[Any, ...]] = []
     for i, (arrays, entry, sk) in enumerate(items):
         if sk.names != skeleton.names or sk.parents != skeleton.parents:
-            raise ModelError(f"{work[i][0]}: another skeleton than {work[0][0]} "
-                             f"({len(sk.names)} joints); one database holds one skeleton")
+            raise ModelError(f"{work[i][0]}: another joint set than {work[0][0]} "
+                             f"({len(sk.names)} joints); one database holds one joint set")
         parts.append((*arrays, np.full(len(arrays[0]), i, np.int32)))
     return _assemble(parts, skeleton, layout, [e for _, e, _ in items], profile, seed)
 

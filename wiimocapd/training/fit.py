@@ -26,16 +26,11 @@ Progress = Callable[[int, int, str], None]
 def _hdr_base(db: Database, method: str, used: Sequence[str], lags: tuple[int, ...],
               cutoff_hz: float, causal_cutoff_hz: float, order: int, seed: int
               ) -> dict[str, Any]:
-    sk = db.skeleton
     return {
         "format": MODEL_FORMAT,
         "version": MODEL_VERSION,
         "method": method,
-        "jointset": {"joints": list(sk.names), "parents": list(sk.parents),
-                     "offsets_m": np.asarray(sk.offsets).tolist(),
-                     "rest_rotations": np.asarray(sk.rest_rotations).tolist(),
-                     "end_sites_m": [None if e is None else np.asarray(e).tolist()
-                                     for e in sk.end_sites]},
+        "jointset": db.skeleton.to_json(),
         "root_tilt_only": True,
         "up": list(F.UP),
         "quat_order": "wxyz",
