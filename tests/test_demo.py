@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def start_demo(default_endpoint: str) -> subprocess.Popen[str]:
-    env = dict(os.environ, CI="1", WIIMOCAPD_DEMO_ENDPOINT=default_endpoint)
+    env = dict(os.environ, CI="1", WIIMOCAPD_DEMO_ENDPOINT=default_endpoint,
+               WIIMOCAPD_DEMO_HTTP="127.0.0.1:0")
     return subprocess.Popen([str(ROOT / "tools" / "demo"), "--seconds", "6"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -34,6 +35,8 @@ def test_demo_uses_the_default_endpoint_when_free_and_another_port_when_taken() 
     assert line.startswith(f"tools/demo: {taken_endpoint} is in use")
     assert other.startswith("tcp://127.0.0.1:") and other not in (taken_endpoint, free)
     assert f"listening on {other} " in out_taken
+    for err in (err_free, err_taken):  # the viewer served the same stream, at a printed URL
+        assert "viewer: http://127.0.0.1:" in err, err
 
 
 def test_the_demos_default_is_the_daemons_default_endpoint() -> None:

@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("export", "run a model over a recording and write the poses as BVH"),
     "run": ("run", "run the daemon: capture, estimate and publish poses"),
     "listen": ("listen", "subscribe to a running daemon and print poses and rates"),
+    "view": ("view", "serve a live 3-D view of a running daemon's stream in a browser"),
 }
 
 

@@ -138,6 +138,13 @@ class LoggingConfig:
 
 
 @dataclass(frozen=True)
+class BodyConfig:
+    """The wearer: ``height_m`` scales the positions the VMC and VRChat outputs compute."""
+
+    height_m: float = 1.70
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole validated configuration."""
 
@@ -151,6 +158,7 @@ class Config:
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
+    body: BodyConfig = field(default_factory=BodyConfig)
     source: str | None = None
     """The file it was read from, None for built-in defaults."""
 
@@ -285,6 +293,7 @@ _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
         "scan_interval_s": _num(0.05, 3600.0),
     }),
     "logging": (LoggingConfig, {"level": _level, "json": _json_mode}),
+    "body": (BodyConfig, {"height_m": _num(0.5, 2.5)}),
 }  # fmt: skip
 
 

@@ -137,6 +137,22 @@ def format_table(rows: list[dict[str, Any]], overall: dict[str, Any], title: str
     return "\n".join(lines)
 
 
+def angle_curves(est: Any, gt: Any, joints: list[int]) -> tuple[Any, Any]:
+    """ZXY Euler angles (degrees) of ``joints`` over time, ground truth and estimate, without
+    the ±180° wrap: each curve is unwrapped, and the estimate put on the ground truth's branch
+    (a joint near 180° would otherwise jump a full turn between two frames)."""
+    import numpy as np
+
+    from ..skeleton import quat
+
+    g = np.degrees(np.unwrap(np.radians(quat.to_euler(gt[:, joints], "ZXY", degrees=True)),
+                             axis=0))
+    e = np.degrees(np.unwrap(np.radians(quat.to_euler(est[:, joints], "ZXY", degrees=True)),
+                             axis=0))
+    e -= 360.0 * np.round((e - g).mean(axis=0) / 360.0)
+    return g, e
+
+
 def plot(path: str, model: Any, pairs: list[tuple[str, Any, Any]]) -> None:
     """Figure 5-style: per clip, ground truth and estimate of a few joint angles over time;
     plus the mean error per joint over all clips."""
@@ -153,7 +169,6 @@ def plot(path: str, model: Any, pairs: list[tuple[str, Any, Any]]) -> None:
     import numpy as np
 
     from ..model.metrics import angle_errors_deg
-    from ..skeleton import quat
 
     joints = ["UpperArm_L", "LowerArm_L", "UpperLeg_R", "LowerLeg_R"]
     ji = [model.joint_names.index(j) for j in joints]
@@ -162,8 +177,7 @@ def plot(path: str, model: Any, pairs: list[tuple[str, Any, Any]]) -> None:
     errs = []
     for ax, (name, est, gt) in zip(axes[:, 0], pairs):
         t = np.arange(len(gt)) / 60.0
-        e = quat.to_euler(est[:, ji], "ZXY", degrees=True)
-        g = quat.to_euler(gt[:, ji], "ZXY", degrees=True)
+        g, e = angle_curves(est, gt, ji)
         for k, j in enumerate(joints):
             line, = ax.plot(t, g[:, k, 0], lw=1.2, label=f"{j} Z (mocap)")
             ax.plot(t, e[:, k, 0], lw=1.0, ls="--", color=line.get_color(), label=f"{j} Z (est.)")

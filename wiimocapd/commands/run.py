@@ -48,11 +48,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait-subscriber", type=float, default=0.0, metavar="S",
                         help="before the first frame, wait up to S seconds for a subscriber "
                              "(tests, demos: no message is lost to ZeroMQ's slow joiner)")
+    parser.add_argument("--vmc", metavar="HOST:PORT", nargs="?", const="127.0.0.1:39539",
+                        help="also send the VMC protocol (OSC/UDP) to HOST:PORT, e.g. VSeeFace "
+                             "or EVMC4U (default 127.0.0.1:39539)")
+    parser.add_argument("--vrchat", metavar="HOST:PORT", nargs="?", const="127.0.0.1:9000",
+                        help="also send VRChat OSC trackers to HOST:PORT (default 127.0.0.1:9000)")
 
 
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
-    """CLI flags as dotted config keys (None = not given, keeps the file's value)."""
-    return {"publish.endpoints": args.pub, "publish.sndhwm": args.sndhwm}
+    """CLI flags as dotted config keys (None = not given, keeps the file's value); ``--vmc`` and
+    ``--vrchat`` add ``[[output]]`` tables after the file's."""
+    extra = [{"kind": kind, "target": target}
+             for kind, target in (("vmc", args.vmc), ("vrchat", args.vrchat)) if target]
+    return {"publish.endpoints": args.pub, "publish.sndhwm": args.sndhwm,
+            "output": extra or None}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -123,6 +123,21 @@ def _curve_keys(pc: ZmqSettings) -> tuple[str | None, list[str] | None]:
     return secret, clients
 
 
+def frame_messages(frame: PoseFrame) -> list[tuple[str, dict[str, Any]]]:
+    """A tick's ``pose`` and ``sensors`` messages (the viewer output sends them too)."""
+    blend = frame.blend
+    return [
+        (wire.TOPIC_POSE, wire.pose_message(
+            seq=frame.seq, t=frame.t, t_pub=frame.t_pub, joints_version=frame.joints_version,
+            quat=frame.quat, fresh=frame.fresh, cluster=frame.cluster,
+            blend=None if blend is None else list(blend), missing=frame.missing,
+            flags=frame.flags)),
+        (wire.TOPIC_SENSORS, wire.sensors_message(
+            seq=frame.seq, t=frame.t, names=frame.sensor_names, accel_g=frame.accel_g,
+            fresh=frame.fresh, ticks_since_fresh=frame.ticks_since_fresh)),
+    ]
+
+
 @register_output("zmq")
 class ZmqOutput:
     """The pose stream on ZeroMQ; :meth:`send_pose` only encodes and queues (never blocks a
@@ -232,15 +247,8 @@ class ZmqOutput:
 
     def send_pose(self, frame: PoseFrame) -> None:
         self._skeleton_if_due(frame.t)
-        blend = frame.blend
-        self._publish(wire.TOPIC_POSE, wire.pose_message(
-            seq=frame.seq, t=frame.t, t_pub=frame.t_pub, joints_version=frame.joints_version,
-            quat=frame.quat, fresh=frame.fresh, cluster=frame.cluster,
-            blend=None if blend is None else list(blend), missing=frame.missing,
-            flags=frame.flags))
-        self._publish(wire.TOPIC_SENSORS, wire.sensors_message(
-            seq=frame.seq, t=frame.t, names=frame.sensor_names, accel_g=frame.accel_g,
-            fresh=frame.fresh, ticks_since_fresh=frame.ticks_since_fresh))
+        for topic, body in frame_messages(frame):
+            self._publish(topic, body)
 
     # -- figures -----------------------------------------------------------------------------
     @property

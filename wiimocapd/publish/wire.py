@@ -379,14 +379,25 @@ def skeleton_message_of(skeleton: Any) -> dict[str, Any]:
     ``"tpose"`` when the rotations are canonical (every rest rotation identity, the body in the
     T-pose: Y up, facing +Z, left arm along +X), else ``"bind"``; ``rest_rotations`` (n, 4) the
     local rotations of that rest pose; ``end_sites`` per joint the end-site offset (3,) or None
-    (head, hands, feet)."""
+    (head, hands, feet); ``humanoid`` per joint its :data:`HUMANOID_BONES` name or None."""
     body = skeleton_message(joints=list(skeleton.names), parents=list(skeleton.parents),
                             offsets=skeleton.offsets)
     body["rest"] = "tpose" if skeleton.is_canonical else "bind"
     body["rest_rotations"] = _rows(skeleton.rest_rotations, 4, "rest_rotations")
     body["end_sites"] = [None if e is None else _rows([e], 3, f"end_sites[{i}]")[0]
                          for i, e in enumerate(skeleton.end_sites)]
+    body["humanoid"] = [HUMANOID_BONES.get(n) for n in skeleton.names]
     return body
+
+
+#: Pose-set joint -> Unity ``HumanBodyBones`` / VRM bone name (the VMC protocol's names): the
+#: skeleton message's ``humanoid`` key, so an engine maps joints without a table of its own.
+HUMANOID_BONES: Final[Mapping[str, str]] = {
+    "Hips": "Hips", "Spine": "Spine", "Chest": "Chest", "Neck": "Neck", "Head": "Head",
+    **{f"{part}_{s}": f"{side}{part}"
+       for s, side in (("L", "Left"), ("R", "Right"))
+       for part in ("Shoulder", "UpperArm", "LowerArm", "Hand", "UpperLeg", "LowerLeg", "Foot")},
+}
 
 
 # ------------------------------------------------------------------------------ encode/decode

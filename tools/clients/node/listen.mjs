@@ -5,6 +5,7 @@
 // Wire format: docs/wire-format.md (two frames: ASCII topic, msgpack map with "v": 1).
 import { Subscriber, curveKeyPair } from "zeromq";
 import { decode } from "@msgpack/msgpack";
+import { StreamSkeleton, qangleDeg } from "./skeleton.mjs";
 
 const WIRE_VERSION = 1;
 
@@ -41,6 +42,7 @@ sock.connect(opts.endpoint);
 for (const t of opts.topics) sock.subscribe(t); // ZeroMQ prefix match on the topic frame
 
 let skeleton = null;
+let body = null; // StreamSkeleton: forward kinematics and T-pose-relative rotations
 let received = 0;
 let poses = 0;
 let windowStart = performance.now();
@@ -63,6 +65,7 @@ try {
         console.log(`skeleton v${msg.joints_version}: ${msg.joints.length} joints, ` +
                     `root ${msg.joints[0]}, up ${msg.up_axis}, ${msg.units}, ${msg.quat_order}`);
       }
+      if (skeleton?.joints_version !== msg.joints_version) body = StreamSkeleton.fromMessage(msg);
       skeleton = msg;
     } else if (topic === "pose") {
       poses++;
@@ -74,8 +77,11 @@ try {
         const [w, x, y, z] = msg.quat[0];
         const name = known ? skeleton.joints[0] : "joint0 (no skeleton yet)";
         const latencyMs = (Date.now() / 1000 - msg.t_pub) * 1000;
+        // a humanoid rig's bones take these: rotations relative to the T-pose, by bone name
+        const bones = known && body.rest === "tpose" ? body.humanoidPose(msg.quat) : null;
+        const thigh = bones?.LeftUpperLeg ? ` LeftUpperLeg ${qangleDeg(bones.LeftUpperLeg).toFixed(1)} deg from T-pose` : "";
         console.log(`pose seq=${msg.seq} ${rate} ${name}=[${w.toFixed(3)}, ` +
-                    `${x.toFixed(3)}, ${y.toFixed(3)}, ${z.toFixed(3)}] ` +
+                    `${x.toFixed(3)}, ${y.toFixed(3)}, ${z.toFixed(3)}]${thigh} ` +
                     `latency=${latencyMs.toFixed(1)} ms flags=${msg.flags.join(",") || "-"}`);
         windowStart = now;
         windowPoses = 0;
