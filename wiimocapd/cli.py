@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("evaluate", "evaluate a model against ground-truth mocap"),
     "export": ("export", "run a model over a recording and write the poses as BVH"),
     "run": ("run", "run the daemon: capture, estimate and publish poses"),
+    "calibrate": ("calibrate", "calibrate how the remotes are strapped on (running daemon)"),
     "listen": ("listen", "subscribe to a running daemon and print poses and rates"),
     "view": ("view", "serve a live 3-D view of a running daemon's stream in a browser"),
 }

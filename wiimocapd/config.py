@@ -130,6 +130,33 @@ class CaptureConfig:
 
 
 @dataclass(frozen=True)
+class MountingConfig:
+    """Mounting calibration: where calibrations are kept ("" = ``$STATE_DIRECTORY/calibration``,
+    else ``/var/lib/wiimocapd/calibration`` or ``~/.local/state/wiimocapd/calibration``) and
+    whether an uncalibrated remote blinks its slot LED after it connects (the first-start
+    prompt)."""
+
+    enabled: bool = True
+    """False: no calibration is applied or started (frames pass as captured)."""
+    dir: str = ""
+    prompt: bool = True
+    prepare_s: float = 3.0
+    """Seconds to get into each pose (LEDs blinking)."""
+    hold_s: float = 2.0
+    """Seconds each pose is held still (LEDs steady)."""
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The local control socket (``wiimocapd calibrate``): a unix socket, mode 0600, peers of
+    the daemon's own user only. "" = ``$RUNTIME_DIRECTORY/control.sock``, else
+    ``/run/wiimocapd/control.sock`` or ``$XDG_RUNTIME_DIR/wiimocapd/control.sock``."""
+
+    socket: str = ""
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
 class LoggingConfig:
     """structlog level and renderer; ``json=None`` means JSON when stderr is not a tty."""
 
@@ -159,6 +186,8 @@ class Config:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
+    mounting: MountingConfig = field(default_factory=MountingConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
     source: str | None = None
     """The file it was read from, None for built-in defaults."""
 
@@ -215,6 +244,11 @@ def _opt_path(x: Any) -> tuple[Any, str]:
     if x is None or x == "":
         return None, ""
     return _path(x)
+
+
+def _opt_dir(x: Any) -> tuple[Any, str]:
+    """A path string, "" meaning the default."""
+    return (x, "") if isinstance(x, str) else (x, f"expected a path string, got {x!r}")
 
 
 def _segment(x: Any) -> tuple[Any, str]:
@@ -294,6 +328,9 @@ _SECTIONS: Final[dict[str, tuple[type, dict[str, Check]]]] = {
     }),
     "logging": (LoggingConfig, {"level": _level, "json": _json_mode}),
     "body": (BodyConfig, {"height_m": _num(0.5, 2.5)}),
+    "mounting": (MountingConfig, {"enabled": _bool, "dir": _opt_dir, "prompt": _bool,
+                                  "prepare_s": _num(0.5, 30.0), "hold_s": _num(0.5, 10.0)}),
+    "control": (ControlConfig, {"socket": _opt_dir, "enabled": _bool}),
 }  # fmt: skip
 
 

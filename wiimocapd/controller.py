@@ -16,6 +16,7 @@ from typing import Any, ClassVar, Protocol
 __all__ = [
     "AccelSample",
     "BatteryStatus",
+    "ButtonState",
     "ControllerSession",
     "LinkRecovered",
     "LinkStale",
@@ -43,6 +44,16 @@ class AccelSample(SessionEvent):
     sensor: str
     raw: tuple[int, ...]
     accel_g: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ButtonState(SessionEvent):
+    """The buttons of ``sensor``'s device half changed; ``mask`` is the controller's own bit
+    word (a Wii Remote's ``BB BB``), so a replay sees the presses the live capture saw."""
+
+    t: float
+    sensor: str
+    mask: int
 
 
 @dataclass(frozen=True)

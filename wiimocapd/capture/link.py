@@ -19,6 +19,7 @@ import structlog
 from ..controller import (
     AccelSample,
     BatteryStatus,
+    ButtonState,
     ControllerSession,
     LinkRecovered,
     LinkStale,
@@ -103,6 +104,10 @@ class ControllerLink:
         self.serial = transport.info.serial if transport is not None else ""
         self.log = (log or structlog.get_logger("wiimocapd.capture")).bind(slot=slot)
         self.last_attempt_t: float | None = None
+        #: (leds, rumble) the tick thread wants shown (calibration guidance); applied by the
+        #: thread that drives the session, on its next poll
+        self.wanted_indication: tuple[int | None, bool] = (None, False)
+        self._shown_indication: tuple[int | None, bool] = (None, False)
 
     # -- lifecycle ---------------------------------------------------------------------------
     @property
@@ -121,6 +126,7 @@ class ControllerLink:
         self.stats.state = "bringup"
         self.stats.last_report_t = None
         self.stats.extra["driver"] = info.driver or "unknown"
+        self._shown_indication = (None, False)  # a fresh session shows the slot, no rumble
         self.log.info("wiimote_connected", serial=self.serial, name=info.name, path=info.path,
                       driver=info.driver or "unknown")
         self.flush()
@@ -180,7 +186,19 @@ class ControllerLink:
         if self.session is None:
             return
         self._dispatch(self.session.poll(t), t)
+        self._apply_indication()
         self.flush()
+
+    def indicate(self, leds: int | None, rumble: bool) -> None:
+        """Ask for LEDs (None: the slot's) and rumble; any thread, applied on the next poll."""
+        self.wanted_indication = (leds, bool(rumble))
+
+    def _apply_indication(self) -> None:
+        wanted = self.wanted_indication
+        set_indicator = getattr(self.session, "set_indicator", None)
+        if wanted != self._shown_indication and set_indicator is not None:
+            set_indicator(*wanted)
+            self._shown_indication = wanted
 
     def flush(self) -> None:
         """Write what the session wants sent; a failed write means the device is gone."""
@@ -238,6 +256,10 @@ class ControllerLink:
                     if not ev.present:
                         self._set_sensor(ev.sensor, False)
                     self.log.info("extension_changed", extension=ev.detail)
+                case ButtonState():
+                    idx = self.sensors.get(ev.sensor)
+                    if idx is not None:
+                        self.buffer.set_buttons(idx, ev.mask)
                 case BatteryStatus():
                     self.stats.battery, self.stats.battery_low = ev.fraction, ev.low
                 case Streaming():

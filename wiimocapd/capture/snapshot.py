@@ -48,6 +48,9 @@ class SensorFrame:
     available : ndarray of shape (n_sensors,), bool, or None
         Which sensors the model may use; None until the first processing stage
         (:mod:`wiimocapd.stages`) has decided.
+    buttons : ndarray of shape (n_sensors,), int, or None
+        Buttons held at the tick on each sensor's device half (a Wii Remote's ``BB BB`` word on
+        its remote sensor), as the reports said; they start the mounting calibration.
     """
 
     t: float
@@ -58,6 +61,7 @@ class SensorFrame:
     n_samples: NDArray[np.int64]
     t_newest: float | None = None
     available: NDArray[np.bool_] | None = None
+    buttons: NDArray[np.int64] | None = None
 
     def to_json(self, names: tuple[str, ...] | None = None) -> dict[str, object]:
         """A JSON-ready dict (the ``capture --jsonl`` line)."""
@@ -101,6 +105,7 @@ class _SensorState:
     held: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ticks_since_fresh: int = 1 << 30
     connected: bool = False
+    buttons: int = 0
 
     def accumulate(self, v: tuple[float, float, float]) -> None:
         self.sx += v[0]
@@ -217,6 +222,11 @@ class SnapshotBuffer:
                 if self._newest_t is None or t > self._newest_t:
                     self._newest_t = t
 
+    def set_buttons(self, sensor: int, mask: int) -> None:
+        """Record the buttons now held on ``sensor``'s device half."""
+        with self._lock:
+            self._states[sensor].buttons = int(mask)
+
     def set_connected(self, sensor: int, connected: bool) -> None:
         """Mark a sensor present or absent (controller lost, Nunchuk unplugged)."""
         with self._lock:
@@ -224,6 +234,7 @@ class SnapshotBuffer:
             st.connected = connected
             if not connected:
                 st.pending = None
+                st.buttons = 0
 
     def take(self, t: float) -> SensorFrame:
         """Snapshot all sensors at tick time ``t`` and start the next period."""
@@ -233,6 +244,7 @@ class SnapshotBuffer:
         since = np.empty(n, np.int64)
         conn = np.empty(n, bool)
         counts = np.zeros(n, np.int64)
+        buttons = np.zeros(n, np.int64)
         with self._lock:
             for i, st in enumerate(self._states):
                 if st.acc_n:
@@ -248,7 +260,8 @@ class SnapshotBuffer:
                 accel[i] = st.held
                 since[i] = st.ticks_since_fresh
                 conn[i] = st.connected
+                buttons[i] = st.buttons
             self.n_ticks += 1
             newest, self._newest_t = self._newest_t, None
         return SensorFrame(t=t, accel_g=accel, fresh=fresh, ticks_since_fresh=since,
-                           connected=conn, n_samples=counts, t_newest=newest)
+                           connected=conn, n_samples=counts, t_newest=newest, buttons=buttons)

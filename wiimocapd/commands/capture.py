@@ -3,11 +3,14 @@
 With ``--jsonl`` every frame is one JSON object on stdout (``t`` in seconds of recording time,
 ``accel_g`` as 8 lists of 3 floats in configured sensor order, ``fresh``, ``ticks_since_fresh``,
 ``connected``); without it a status line per ~0.1 s (or per frame with ``--every-frame``).
+A replay runs the mounting calibration its recording holds (A+B held, the still poses) and
+prints the frames as the daemon's model gets them, rotated from where it took effect.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Iterator, Sequence
@@ -117,7 +120,10 @@ def run(args: argparse.Namespace) -> int:
     frames, links, t0, live = _frames(args, config)
     names = config.controllers.sensor_names
     # the frames as the daemon's model would get them (in the configured order)
-    stages = build_stages(config, names, live=not args.replay,
+    # no control socket here: `wiimocapd calibrate` is for the daemon
+    quiet = dataclasses.replace(config, control=dataclasses.replace(config.control,
+                                                                    enabled=False))
+    stages = build_stages(quiet, names, live=not args.replay,
                           controllers=link_controllers(links))
     out = sys.stdout
     period = 1.0 / config.capture.rate_hz

@@ -15,6 +15,11 @@ lag_ms (how far the poses trail the motion, docs/model.md),
 predict_ms_p50/p99 (streaming step time). ``--smooth causal`` evaluates the live path itself:
 the streaming estimator's output frame by frame, what the daemon publishes with the model's
 own filter.
+
+A recording that holds a mounting calibration (A+B held, the still poses: `synth
+--calibration-poses`, or a real session) is calibrated on replay exactly as the live daemon did;
+``--score after-calibration`` (the default) scores the frames from the moment the first
+calibration took effect (what a user who calibrates gets), ``all`` every frame.
 """
 
 from __future__ import annotations
@@ -44,7 +49,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the live stream, frame by frame)")
     p.add_argument("--drop-sensors", metavar="NAME,...",
                    help="treat these sensors as unavailable throughout (missing-sensor test)")
+    p.add_argument("--score", default="after-calibration",
+                   choices=["after-calibration", "take", "all"],
+                   help="frames scored: from when the recording's first mounting calibration "
+                        "took effect (default; every frame if it holds none), 'take': from "
+                        "where the mocap take starts after synthesised calibration poses (the "
+                        "'take from X s' comment of `synth --calibration-poses`), or all")
+    p.add_argument("--calibration", default="recording", choices=["recording", "none"],
+                   help="run the mounting calibration the recording holds (default), or "
+                        "none: the raw readings (what the straps give uncalibrated)")
     p.add_argument("--name", help="label for the table header")
+
+
+def take_start_from_comments(comments: list[str]) -> float:
+    """Mocap time where the take starts after ``synth --calibration-poses`` ("take from X s")."""
+    for c in comments:
+        m = re.search(r"take from ([0-9.]+) s", c)
+        if m:
+            return float(m.group(1))
+    return 0.0
 
 
 def offset_from_comments(comments: list[str]) -> float | None:
@@ -60,11 +83,13 @@ def offset_from_comments(comments: list[str]) -> float | None:
 
 
 def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
-                  smooth: str = "offline", drop: tuple[str, ...] = ()) -> tuple[dict[str, Any],
-                                                                                Any, Any]:
+                  smooth: str = "offline", drop: tuple[str, ...] = (),
+                  score: str = "after-calibration", calibration: str = "recording"
+                  ) -> tuple[dict[str, Any], Any, Any]:
     """Metrics of one recording against its ground truth; also (estimate, ground truth)."""
     import numpy as np
 
+    from ..config import parse_config
     from ..errors import ConfigError
     from ..model.metrics import clip_metrics
     from ..stages import model_inputs, offline_stages
@@ -91,7 +116,13 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
                 raise ConfigError(f"--offset: expected auto or seconds, got {offset!r}") from err
     if not frames:
         raise ConfigError(f"{hid}: the recording holds no frames")
-    X, av = model_inputs(frames, offline_stages(model.layout, rec))
+    config = parse_config({"mounting": {"enabled": calibration == "recording"}})
+    chain = offline_stages(model.layout, rec, config)
+    X, av = model_inputs(frames, chain)
+    cal = next((st for kind, st in zip(chain.kinds, chain.stages, strict=True)
+                if kind == "calibration"), None)
+    done = getattr(getattr(cal, "stage", None), "calibrated_at", [])
+    calibrated_at = done[0] if done else None
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
     # the live path frame by frame (timed); with --smooth causal its output is the estimate
@@ -107,6 +138,11 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     rate = 60.0
     ticks = np.rint((np.arange(take.n_frames) / rate + off) * rate).astype(int) - 1
     ok = (ticks >= 0) & (ticks < len(frames))
+    if score == "after-calibration" and calibrated_at is not None:
+        t_frames = np.array([f.t for f in frames])
+        ok &= t_frames[np.clip(ticks, 0, len(frames) - 1)] >= calibrated_at
+    elif score == "take":
+        ok &= np.arange(take.n_frames) / rate >= take_start_from_comments(rec.comments) - 1e-9
     ti, ri = np.nonzero(ok)[0], ticks[ok]
     if len(ti) < 4:
         raise ConfigError(f"{hid}: fewer than 4 frames overlap the ground truth {bvh}")
@@ -219,7 +255,8 @@ def run(args: argparse.Namespace) -> int:
     rows, pairs = [], []
     for i, (bvh, hid) in enumerate(zip(args.bvh, args.hid)):
         print(f"eval: {i + 1}/{len(args.bvh)} {hid}", file=sys.stderr, flush=True)
-        row, est, gt = evaluate_pair(model, bvh, hid, args.offset, args.smooth, drop)
+        row, est, gt = evaluate_pair(model, bvh, hid, args.offset, args.smooth, drop,
+                                     args.score, args.calibration)
         rows.append(row)
         pairs.append((row["clip"], est, gt))
     overall = summarise(rows)

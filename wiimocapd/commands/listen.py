@@ -91,6 +91,10 @@ def status_line(body: dict[str, Any]) -> str:
         bat = f" bat {round(100 * c['battery'])}%" if c.get("battery") is not None else ""
         rows.append(f"{c['slot']}:{c['state']} {c['reports_per_s']:.0f}/s drop {c['dropped']}"
                     f"{bat}")
+    m = body.get("mounting")
+    if isinstance(m, dict):
+        pose = f" {m['pose']}" if isinstance(m.get("pose"), str) else ""
+        rows.append(f"mounting:{m.get('state')}{pose}")
     return "status  " + "  ".join(rows)
 
 

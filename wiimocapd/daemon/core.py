@@ -330,12 +330,27 @@ class Daemon:
     def _stage(self, frame: SensorFrame) -> SensorFrame | None:
         """``frame`` through the stages; None (logged) if one raised."""
         try:
-            return self.stages.process(frame)
+            staged = self.stages.process(frame)
         except Exception as err:
             self.stage_errors += 1
             if self.stage_errors == 1 or self.stage_errors % LOG_EVERY == 0:
                 log.exception("stage_failed", count=self.stage_errors, error=str(err))
             return None
+        if self.source.kind != "replay":
+            self._indicate()
+        return staged
+
+    def _indicate(self) -> None:
+        """What the stages want the remotes to show (the calibration's LEDs and rumble), handed
+        to the links: the threads that drive them send it."""
+        for stage in self.stages.stages:
+            indications = getattr(stage, "indications", None)
+            if indications is None:
+                continue
+            shown = indications()
+            for link in self.source.links:
+                if link.slot in shown:
+                    link.indicate(*shown[link.slot])
 
     def _flags(self, raised: tuple[str, ...], frame: SensorFrame,
                jumped: bool) -> tuple[str, ...]:

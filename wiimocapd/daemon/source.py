@@ -112,8 +112,12 @@ def open_source(spec: SourceSpec, config: Config) -> FrameSource:
     buffer = SnapshotBuffer.of_layout(config.controllers.layout)
     clock = MonotonicClock()
     if spec.simulate:
-        sims = sources.simulated_controllers(4, clock=clock, profile=spec.profile, seed=spec.seed,
-                                             kernel=spec.kernel)
+        from ..mounting.wearer import guided_simulated_controllers
+
+        # wearers who follow the calibration guidance of their remote's LEDs and rumble
+        sims = guided_simulated_controllers(config.controllers.sensor_names, clock=clock,
+                                            profile=spec.profile, seed=spec.seed,
+                                            kernel=spec.kernel)
         links = sources.simulated_links(sims, buffer, config=config)
     else:
         sims = []

@@ -242,8 +242,9 @@ class ZmqOutput:
 
     def send_status(self, status: StatusFrame) -> None:
         self._skeleton_if_due(status.t)
-        self._publish(wire.TOPIC_STATUS, wire.status_message(t=status.t,
-                                                             controllers=status.controllers))
+        self._publish(wire.TOPIC_STATUS, wire.status_message(
+            t=status.t, controllers=status.controllers,
+            mounting=status.stages.get("calibration")))
 
     def send_pose(self, frame: PoseFrame) -> None:
         self._skeleton_if_due(frame.t)

@@ -40,7 +40,7 @@ MAX_BODY_BYTES: Final = 1 << 20
 """Refuse bigger bodies before unpacking: a pose is < 2 kB, so 1 MiB only stops abuse."""
 
 KNOWN_FLAGS: Final = frozenset(
-    {"sensor_missing", "extrapolated", "stale", "no_model", "cluster_switch"}
+    {"sensor_missing", "extrapolated", "stale", "no_model", "cluster_switch", "calibrating"}
 )
 """Flags the daemon emits today; clients must ignore flags they do not know."""
 
@@ -310,11 +310,19 @@ def _controller_row(c: ControllerStatus | Mapping[str, Any], i: int) -> dict[str
 
 
 def status_message(
-    *, t: float, controllers: Iterable[ControllerStatus | Mapping[str, Any]]
+    *, t: float, controllers: Iterable[ControllerStatus | Mapping[str, Any]],
+    mounting: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Body of a ``status`` message: link health per controller slot (sent about once a second)."""
+    """Body of a ``status`` message: link health per controller slot (sent about once a second),
+    and the mounting calibration's state (``mounting``: state, pose, instruction ...; optional,
+    see docs/wire-format.md)."""
     rows = [_controller_row(c, i) for i, c in enumerate(_list(controllers, "controllers"))]
-    return {"v": WIRE_VERSION, "t": _float(t, "t"), "controllers": rows}
+    body = {"v": WIRE_VERSION, "t": _float(t, "t"), "controllers": rows}
+    if mounting is not None:
+        if not isinstance(mounting, Mapping) or not isinstance(mounting.get("state"), str):
+            raise WireError("mounting: expected a map with a state")
+        body["mounting"] = dict(mounting)
+    return body
 
 
 def joints_version_of(joints: Sequence[str], parents: Sequence[int], offsets: Any) -> int:

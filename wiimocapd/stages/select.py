@@ -45,7 +45,8 @@ class SensorSelection:
         return dataclasses.replace(
             frame, accel_g=frame.accel_g[p], fresh=frame.fresh[p],
             ticks_since_fresh=frame.ticks_since_fresh[p], connected=frame.connected[p],
-            n_samples=frame.n_samples[p], available=available[p])
+            n_samples=frame.n_samples[p], available=available[p],
+            buttons=None if frame.buttons is None else frame.buttons[p])
 
     def reload(self, config: Config) -> None:
         """Nothing to take: the order is the model's and the rule the model package's."""

@@ -10,7 +10,7 @@ snapshot buffer the daemon uses.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TextIO
 
 import numpy as np
@@ -26,6 +26,7 @@ from ..transports.simulated import SimulatedWiimote
 from ..layout import DEFAULT_LAYOUT, SensorLayout
 from .physics import SensorTrack, sensor_track
 from .profiles import ErrorProfile, SensorErrors, corrupt, draw_sensor_errors
+from .straps import StrapPlacement
 from .takes import Take
 
 GRID_HZ = 1000.0  # specific force is tabulated at 1 kHz and interpolated at report times
@@ -65,6 +66,7 @@ class SynthResult:
 AccelSource = Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64] | None]]
 
 
+
 def _accel_sources(f_grid: NDArray[np.float64], t0_grid: float, layout: SensorLayout,
                    profile: ErrorProfile, errs: SensorErrors, rng: np.random.Generator,
                    offset_s: float) -> list[AccelSource]:
@@ -91,7 +93,9 @@ def _accel_sources(f_grid: NDArray[np.float64], t0_grid: float, layout: SensorLa
 
 def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
                        profile: ErrorProfile, seed: int = 0, offset_s: float = 0.0,
-                       out: TextIO | None = None, comments: tuple[str, ...] = ()) -> SynthResult:
+                       out: TextIO | None = None, comments: tuple[str, ...] = (),
+                       straps: StrapPlacement | None = None,
+                       buttons: Callable[[int, float], int] | None = None) -> SynthResult:
     """Run four simulated controllers wearing ``layout`` through ``take``.
 
     Parameters
@@ -101,14 +105,24 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
         time tau + offset_s (the pose before the take's first frame is held).
     out : text file, optional
         Where to write the hid-recorder file (every input report, handshake included).
+    straps : StrapPlacement, optional
+        Straps off their nominal place (on top of the profile's mounting error).
+    buttons : callable, optional
+        ``buttons(slot, mocap_time)``: the ``BB BB`` word that slot's remote has pressed.
     """
     rng = np.random.default_rng(seed)
     names = list(take.skeleton.names)
     gp, gr = take.global_pose()
     kinds = [s.kind for s in layout.sensors]
     errs = draw_sensor_errors(profile, kinds, np.random.default_rng([seed, 1]))
-    track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, layout,
-                         mount_error=None if profile.mount_error_deg == 0 else errs.mount)
+    mount = None if profile.mount_error_deg == 0 else errs.mount
+    worn = layout
+    if straps is not None:
+        mount = straps.rotation if mount is None else straps.rotation @ mount
+        worn = replace(layout, sensors=tuple(replace(s, fraction=float(f)) for s, f in
+                                             zip(layout.sensors, straps.fraction, strict=True)))
+    track = sensor_track(take.times, gp, gr, names, take.skeleton.offsets, worn,
+                         mount_error=mount)
     t0_grid = -1.0
     t_grid = np.arange(t0_grid, take.times[-1] + 1.0, 1.0 / GRID_HZ)
     f_grid = track.specific_force_g(t_grid)
@@ -133,9 +147,12 @@ def synthesize_session(take: Take, *, layout: SensorLayout = DEFAULT_LAYOUT,
     for k, slot in enumerate(layout.slots()):
         clock = VirtualClock()
         r_idx, n_idx = layout.slot_sensors(slot)
+        press = None if buttons is None else (
+            lambda t, slot=slot: buttons(slot, t - offset_s))
         sim = SimulatedWiimote(
             sources[k], clock=clock, index=slot, nunchuk=n_idx is not None,
-            random_state=int(rng.integers(1 << 31)), **profile.simulator_kwargs())
+            random_state=int(rng.integers(1 << 31)), button_source=press,
+            **profile.simulator_kwargs())
         if writer is not None:
             writer.add_device(sim.info)
         links.append(wiimote_link(slot, buffer, r_idx, n_idx, transport=sim,

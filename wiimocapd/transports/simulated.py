@@ -20,7 +20,7 @@ import math
 import random
 import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from wiimocapd.errors import TransportError
 from wiimocapd.transports.base import Clock, TimedReport, VirtualClock
@@ -110,6 +110,12 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
         Zero-pad every input report to this many bytes (some clones send 22-byte reports).
     random_state : int or random.Random, optional
         Seed for every random fault; the same seed gives the same session.
+    button_source : callable, optional
+        ``t -> buttons`` (the ``BB BB`` word) at device time ``t``: a scripted person pressing
+        buttons; without it ``buttons`` is whatever a test sets.
+
+    What the host makes the remote show is kept for tests: ``leds`` (4-bit, LED1 = bit 0 after
+    ``>> 4``), ``rumble``, and ``indicator_log``, every change as ``(t, leds, rumble)``.
     """
 
     def __init__(
@@ -144,6 +150,7 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
         ext_settle_s: float = 0.0,
         pad_reports_to: int | None = None,
         random_state: int | random.Random | None = 0,
+        button_source: Callable[[float], int] | None = None,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
@@ -181,7 +188,9 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
         self.buttons = 0  # core buttons, (B0 << 8) | B1 bit layout of PROTOCOL §1.4
         self.nunchuk_buttons = 0  # 0x01 = Z pressed, 0x02 = C pressed
         self.stick_raw = (0x80, 0x80)
+        self.button_source = button_source
         self.written: list[bytes] = []
+        self.indicator_log: deque[tuple[float, int, bool]] = deque(maxlen=100_000)
 
         self.eeprom = default_eeprom() if eeprom is None else bytearray(eeprom[:EEPROM_SIZE])
         self.eeprom.extend(bytes(EEPROM_SIZE - len(self.eeprom)))
@@ -491,12 +500,17 @@ class SimulatedWiimote(SimulatedMemory, SimulatedDataReports):
         if need is None or len(data) - 1 < need:
             return
         p = data[1 : 1 + need]
+        shown = (self.leds, self.rumble)
         self.rumble = bool(p[0] & 0x01)  # every output report carries the rumble bit (§1.2)
         ack = bool(p[0] & 0x02)
+        if rid == 0x11:
+            self.leds = p[0] & 0xF0
+        if (self.leds, self.rumble) != shown:
+            self.indicator_log.append((now, self.leds >> 4, self.rumble))
         if rid == 0x10:
             return  # rumble only; never acknowledged [DC HandleReportRumble comment]
         if rid == 0x11:
-            self.leds = p[0] & 0xF0
+            pass  # LEDs: set above
         elif rid == 0x12:
             self._set_mode(p[0], p[1], now)
         elif rid in (0x13, 0x1A):

@@ -51,6 +51,8 @@ class SimulatedDataReports(SimulatedState):
         if self._read is not None:
             return  # "Input reporting is disabled during those reads" [XP]
         mode = self.mode
+        if self.button_source is not None:
+            self.buttons = int(self.button_source(t_dev))
         b0, b1 = self._buttons_bytes()
         if mode == 0x30:
             reports: tuple[bytes, ...] = (bytes((0x30, b0, b1)),)

@@ -44,6 +44,8 @@ class SimulatedState:
     read_chunk_s: float
     spike_rate: float
     noise_raw: float
+    buttons: int
+    button_source: Callable[[float], int] | None
     nunchuk_buttons: int
     stick_raw: tuple[int, int]
     mode: int

@@ -23,6 +23,7 @@ from typing import Any
 from wiimocapd.controller import (
     AccelSample,
     BatteryStatus,
+    ButtonState,
     LinkRecovered,
     LinkStale,
     ReconnectNeeded,
@@ -142,6 +143,7 @@ class WiimoteSession(BringUp):
         self.product_id = product_id
         self.name = name
         self.rumble = rumble
+        self.led_override: int | None = None
         self.reply_timeout_s = reply_timeout_s
         self.max_retries = max_retries
         self.status_interval_s = status_interval_s
@@ -244,6 +246,19 @@ class WiimoteSession(BringUp):
         out, self._out = self._out, []
         return out
 
+    def set_indicator(self, leds: int | None, rumble: bool) -> None:
+        """Show ``leds`` (4-bit mask; None = the slot's pattern) with rumble on or off: the
+        calibration's guidance. The slot pattern is restored where hid-wiimote resets it."""
+        leds = None if leds is None else leds & 0xF
+        if leds == self.led_override and rumble == self.rumble:
+            return
+        self.led_override = leds
+        self.rumble = rumble
+        self._send(commands.set_leds(self._shown_leds(), rumble=rumble))
+
+    def _shown_leds(self) -> int:
+        return commands.slot_leds(self.slot) if self.led_override is None else self.led_override
+
     def set_rumble(self, on: bool) -> None:
         """Switch rumble; every later report carries the bit too [XP, K wiiproto_keep_rumble]."""
         self.rumble = on
@@ -332,16 +347,21 @@ class WiimoteSession(BringUp):
 
     def _dispatch(self, report: InputReport, t: float, events: list[SessionEvent]) -> None:
         if isinstance(report, StatusReport):
-            self.buttons = report.buttons
+            self._set_buttons(report.buttons, t, events)
             self._on_status(report, t, events)
         elif isinstance(report, ReadDataReport):
-            self.buttons = report.buttons
+            self._set_buttons(report.buttons, t, events)
             self._on_read_data(report, t, events)
         elif isinstance(report, AckReport):
-            self.buttons = report.buttons
+            self._set_buttons(report.buttons, t, events)
             self._on_ack(report, t, events)
         else:
             self._on_data(report, t, events)
+
+    def _set_buttons(self, buttons: Buttons, t: float, events: list[SessionEvent]) -> None:
+        if buttons != self.buttons:
+            self.buttons = buttons
+            events.append(ButtonState(t, "remote", int(buttons)))
 
     def _foreign(self, report_id: int, why: str, events: list[SessionEvent]) -> None:
         self.stats.foreign[why] += 1
@@ -351,7 +371,7 @@ class WiimoteSession(BringUp):
         self._last_data_t = t
         buttons = getattr(report, "buttons", None)
         if isinstance(buttons, Buttons):
-            self.buttons = buttons
+            self._set_buttons(buttons, t, events)
         rid = getattr(report, "report_id", None)
         if self._streamed and self.mode is not None and rid is not None and rid != self.mode:
             tail = rid == self._prev_mode and t - self._mode_changed_at < MODE_TAIL_S
@@ -386,9 +406,9 @@ class WiimoteSession(BringUp):
         if self.state is SessionState.RESETTING:
             self._begin_calibration()
             return
-        if report.leds != commands.slot_leds(self.slot):
+        if report.leds != self._shown_leds():
             # hid-wiimote lights LED1 when it probes [K wiimod_led_probe]: show our slot again
-            self._send(commands.set_leds(slot=self.slot, rumble=self.rumble))
+            self._send(commands.set_leds(self._shown_leds(), rumble=self.rumble))
         if changed and not flag:
             # unplugged: drop the Nunchuk; abort a running extension sequence [§1.9]
             self._abort_extension()

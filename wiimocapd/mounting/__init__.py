@@ -1,0 +1,1 @@
+"""Mounting calibration: how each strap sits on its bone, found from still poses."""
