@@ -231,8 +231,8 @@ def test_slots_from_each_sensors_slot_and_the_controllers_by_address():
 
     from wiimocapd.stages.calibration import SlotInfo, slots_of_sensors
 
-    names = ("upperarm_l", "forearm_l", "shin_r", "thigh_r")  # a model's own order
+    kinds = ("nunchuk", "remote", "remote", "nunchuk")  # a model's own order
     controllers = [SimpleNamespace(slot=0, address="00:1f:32:00:00:0a", connected=True),
                    SimpleNamespace(slot=3, address=None, connected=False)]
-    assert slots_of_sensors(names, (0, 0, 3, 3), controllers) == [
+    assert slots_of_sensors(kinds, (0, 0, 3, 3), controllers) == [
         SlotInfo(0, "00:1F:32:00:00:0A", 1, 0, True), SlotInfo(3, "", 2, 3, False)]

@@ -46,9 +46,9 @@ def _line(msg: dict[str, object]) -> str | None:
     if ev == "done":
         rows = [f"calibrated: saved {', '.join(msg.get('saved', [])) or '(not saved)'}"]  # type: ignore[arg-type]
         for name, q in msg.get("sensors", {}).items():  # type: ignore[attr-defined]
-            rows.append(f"  {name:11} corrected {q['angle_deg']:5.1f}°  poses {q['separation_deg']:5.1f}°"
-                        f" apart  held within {q['still_deg']:.1f}°  off template "
-                        f"{q['mismatch_deg']:.1f}°")
+            rows.append(f"  {name:11} corrected {q['angle_deg']:5.1f}°  poses "
+                        f"{q['separation_deg']:5.1f}° apart  held within {q['still_deg']:.1f}°  "
+                        f"off template {q['mismatch_deg']:.1f}°")
         return "\n".join(rows)
     if ev == "refused":
         return "refused, the previous calibration stays:\n  " + "\n  ".join(

@@ -46,10 +46,12 @@ def state_dir(config: Config) -> Path:
 
 @dataclass(frozen=True)
 class MountingContext:
-    """What the service is built for: the frames' sensor order, each sensor's controller slot,
+    """What the service is built for: the frames' sensor order, each sensor's device kind and
+    controller slot,
     the controllers now (``slot``, ``address``, ``connected``), live or a replay."""
 
     sensor_names: tuple[str, ...]
+    kinds: tuple[str, ...]
     slots: tuple[int, ...]
     controllers: Callable[[], Sequence[Any]]
     live: bool = False
@@ -87,7 +89,7 @@ class MountingService:
                      calibrated=sorted(self.stage.calibrations))
 
     def slots(self) -> list[SlotInfo]:
-        return slots_of_sensors(self.context.sensor_names, self.context.slots,
+        return slots_of_sensors(self.context.kinds, self.context.slots,
                                 self.context.controllers())
 
     def process(self, frame: SensorFrame) -> SensorFrame:

@@ -66,19 +66,16 @@ class SlotInfo:
                 if i is not None]
 
 
-def slots_of_sensors(sensor_names: Sequence[str], sensor_slots: Sequence[int],
+def slots_of_sensors(sensor_kinds: Sequence[str], sensor_slots: Sequence[int],
                      controllers: Sequence[Any]) -> list[SlotInfo]:
-    """SlotInfo from each sensor's slot and the controllers by slot (anything with ``slot``,
-    ``address`` and ``connected``); a sensor is its remote's or its Nunchuk's half by its
-    segment (forearm/shin: remote, upper arm/thigh: Nunchuk)."""
-    from ..capture.snapshot import sensor_kind
-
+    """SlotInfo from each sensor's device kind (``"remote"``/``"nunchuk"``) and slot, and the
+    controllers by slot (anything with ``slot``, ``address`` and ``connected``)."""
     out = []
     for c in controllers:
         halves: dict[str, int] = {}
-        for i, (name, slot) in enumerate(zip(sensor_names, sensor_slots, strict=True)):
+        for i, (kind, slot) in enumerate(zip(sensor_kinds, sensor_slots, strict=True)):
             if slot == c.slot:
-                halves.setdefault(sensor_kind(name, i), i)
+                halves.setdefault(kind, i)
         out.append(SlotInfo(c.slot, (c.address or "").upper(), halves.get("remote"),
                             halves.get("nunchuk"), bool(c.connected)))
     return out
