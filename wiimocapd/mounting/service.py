@@ -122,6 +122,7 @@ class MountingService:
         self.stage.reload(config)
 
     def close(self) -> None:
+        self.stage.wait_saved(2.0)  # a calibration just done is on disk before we exit
         if self.control is not None:
             self.control.poll()  # flush what is queued
             self.control.close()

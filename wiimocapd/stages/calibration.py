@@ -38,6 +38,7 @@ from ..mounting.store import (
     CalibrationStore,
     ControllerCalibration,
     StoredMounting,
+    file_name,
     now_iso,
 )
 
@@ -135,6 +136,7 @@ class MountingCalibration:
         self._rot_key: tuple[Any, ...] | None = None
         self._rot: NDArray[np.float64] | None = None
         self._version = 0
+        self._saving: threading.Thread | None = None
         if self.calibrations:
             log.info("calibrations_loaded", controllers=sorted(self.calibrations))
 
@@ -227,7 +229,10 @@ class MountingCalibration:
                     "skipped": seq.result.skipped})
 
     def _apply_result(self, result: MountingResult, slots: Sequence[SlotInfo]) -> list[str]:
+        """Take the result for the controllers calibrated; their files are written by a
+        thread (the tick thread does no file I/O); returns the paths being written."""
         saved: list[str] = []
+        to_save: list[ControllerCalibration] = []
         for s in slots:
             if not s.address:
                 continue
@@ -243,12 +248,20 @@ class MountingCalibration:
             cal = ControllerCalibration(s.address, now_iso() if self.store else "", merged)
             self.calibrations[s.address] = cal
             if self.store is not None:
-                try:
-                    saved.append(str(self.store.save(cal)))
-                except OSError as err:  # kept in memory; the stream goes on
-                    log.error("calibration_save_failed", address=s.address, error=str(err))
+                to_save.append(cal)
+                saved.append(str(self.store.folder / file_name(cal.address)))
         self._version += 1
+        if to_save and self.store is not None:
+            store = self.store
+            self._saving = threading.Thread(target=_save_all, args=(store, to_save),
+                                            name="calibration-save", daemon=True)
+            self._saving.start()
         return saved
+
+    def wait_saved(self, timeout_s: float) -> None:
+        """Wait for the files of the last calibration to be written."""
+        if self._saving is not None:
+            self._saving.join(timeout=timeout_s)
 
     def _announce(self, seq: GuidedSequence, t: float) -> None:
         name, k, left = seq.phase(t)
@@ -342,6 +355,14 @@ class MountingCalibration:
             out["message"] = self.last_message
             out["result"] = self.last_result
         return out
+
+
+def _save_all(store: CalibrationStore, cals: Sequence[ControllerCalibration]) -> None:
+    for cal in cals:
+        try:
+            store.save(cal)
+        except OSError as err:  # kept in memory; the stream goes on
+            log.error("calibration_save_failed", address=cal.address, error=str(err))
 
 
 def calibrate_offline(frames: Sequence[SensorFrame], sensor_names: Sequence[str],
