@@ -31,3 +31,14 @@ def _uncached_logging(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
 def make_synthetic_db():
     """The :func:`synthetic_db.synthetic_db` factory (tiny Database, learnable sensor -> pose)."""
     return synthetic_db
+
+
+@pytest.fixture(autouse=True)
+def _private_state_and_runtime(tmp_path_factory: pytest.TempPathFactory,
+                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """A daemon built by a test (in-process or a subprocess, which inherits the environment)
+    keeps its calibrations and control socket in a temporary folder, as systemd's
+    StateDirectory/RuntimeDirectory would give it: never in the user's ~/.local/state or /run."""
+    base = tmp_path_factory.mktemp("service")
+    monkeypatch.setenv("STATE_DIRECTORY", str(base / "state"))
+    monkeypatch.setenv("RUNTIME_DIRECTORY", str(base / "run"))

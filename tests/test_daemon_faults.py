@@ -42,7 +42,9 @@ def scripted(frames: Iterator[SensorFrame], sim) -> Iterator[SensorFrame]:
 
 
 def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
-    config = parse_config({"publish": {"endpoints": ["inproc://faults"], "sndhwm": 100_000}})
+    # no first-start calibration prompt: it blinks the LEDs, and this test checks the slot LED
+    config = parse_config({"publish": {"endpoints": ["inproc://faults"], "sndhwm": 100_000},
+                           "mounting": {"prompt": False}})
     names = config.controllers.sensor_names
     buffer = SnapshotBuffer(names)
     sims = sources.simulated_controllers(4, profile="realistic", seed=3)
