@@ -71,6 +71,32 @@ def stop(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> float:
     return time.monotonic() - t0
 
 
+def replay_stream(recording: Path, model: Path, log_path: Path,
+                  topics: tuple[str, ...] = ("",)) -> list[tuple[str, dict[str, Any]]]:
+    """Every message ``run --replay RECORDING --fast`` publishes, subscribed before it starts
+    (``--wait-subscriber``) and collected until it has exited and gone quiet."""
+    from wiimocapd.publish.publisher import Subscriber
+
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    got: list[tuple[str, dict[str, Any]]] = []
+    with Subscriber(endpoint, list(topics), rcvhwm=100_000) as sub:
+        proc = start_daemon("--replay", str(recording), "--fast", "--model", str(model), "--pub",
+                            endpoint, "--sndhwm", "100000", "--wait-subscriber", "20",
+                            stderr_path=log_path)
+        try:
+            while True:
+                msg = sub.recv(timeout_s=1.5)
+                if msg is None:
+                    if proc.poll() is not None:
+                        break
+                    continue
+                got.append(msg)
+        finally:
+            stop(proc)
+    assert proc.returncode == 0, log_path.read_text()[-2000:]
+    return got
+
+
 def run_simulated(config: Any, seconds: float = 2.0, *,
                   on_frame: Callable[[Any, Any], None] | None = None,
                   reload: Callable[[], tuple[Any, Any]] | None = None,

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import structlog
-from daemon_support import free_port, start_daemon, stop
+from daemon_support import replay_stream
 
 from wiimocapd.cli import main
 from wiimocapd.synthesis.takes import load_take
@@ -56,7 +56,6 @@ def test_model_trained_on_a_mix_of_skeletons_loads_streams_and_evaluates(tmp_pat
     from wiimocapd.training.dataset import build_from_bvh
     from wiimocapd.model.runtime import load_pose_model
     from wiimocapd.training.fit import train_model
-    from wiimocapd.publish.publisher import Subscriber
 
     cmu = on_cmu(FIX / "mocap" / "dataset-1_walk_normal_001.bvh", tmp_path / "walk_cmu.bvh",
                  "cmu-motionbuilder", rate_hz=120.0)
@@ -78,23 +77,7 @@ def test_model_trained_on_a_mix_of_skeletons_loads_streams_and_evaluates(tmp_pat
     overall = json.loads((tmp_path / "e.json").read_text())["overall"]
     assert 0 < overall["angle_err_deg"] < 40
     # streams: the daemon serves it, and its skeleton message is the T-pose body
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    with Subscriber(endpoint, [""], rcvhwm=100_000) as sub:
-        proc = start_daemon("--replay", str(syn / "walk_cmu.hid"), "--fast", "--model", str(path),
-                            "--pub", endpoint, "--sndhwm", "100000", "--wait-subscriber", "20",
-                            stderr_path=tmp_path / "daemon.log")
-        got = []
-        try:
-            while True:
-                msg = sub.recv(timeout_s=1.5)
-                if msg is None:
-                    if proc.poll() is not None:
-                        break
-                    continue
-                got.append(msg)
-        finally:
-            stop(proc)
-    assert proc.returncode == 0, (tmp_path / "daemon.log").read_text()[-2000:]
+    got = replay_stream(syn / "walk_cmu.hid", path, tmp_path / "daemon.log")
     skel = next(b for t, b in got if t == "skeleton")
     poses = [b for t, b in got if t == "pose"]
     assert skel["rest"] == "tpose" and len(skel["rest_rotations"]) == 18

@@ -11,7 +11,15 @@ import threading
 import time
 from pathlib import Path
 
-from daemon_support import ROOT, daemon_env, free_port, model_path, start_daemon, stop
+from daemon_support import (
+    ROOT,
+    daemon_env,
+    free_port,
+    model_path,
+    replay_stream,
+    start_daemon,
+    stop,
+)
 
 from wiimocapd.publish.publisher import Subscriber
 
@@ -156,22 +164,7 @@ def test_a_replay_gives_the_poses_of_its_calibration_in_every_command(tmp_path):
     av = np.stack([frame_availability(f.connected, f.ticks_since_fresh) for f in frames])
     expected = model.predict(X, av, smooth="causal")
     # run --replay: the daemon's stream
-    endpoint = f"tcp://127.0.0.1:{free_port()}"
-    with Subscriber(endpoint, ["pose"], rcvhwm=100_000) as sub:
-        proc = start_daemon("--replay", str(hid), "--fast", "--model", str(model_file), "--pub",
-                            endpoint, "--sndhwm", "100000", "--wait-subscriber", "20",
-                            stderr_path=tmp_path / "replay.log")
-        poses = []
-        try:
-            while True:
-                msg = sub.recv(timeout_s=1.5)
-                if msg is None:
-                    if proc.poll() is not None:
-                        break
-                    continue
-                poses.append(msg[1])
-        finally:
-            stop(proc)
+    poses = [b for _, b in replay_stream(hid, model_file, tmp_path / "replay.log", ("pose",))]
     q = np.array([p["quat"] for p in poses])
     assert len(q) == len(frames) and np.abs(q - expected).max() < 1e-5
     assert any("calibrating" in p["flags"] for p in poses)
