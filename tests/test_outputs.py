@@ -221,6 +221,22 @@ def test_the_registry_finds_a_kind_by_its_module() -> None:
         make_output("base", None)
 
 
+@pytest.mark.parametrize("realtime, linger_ms", [(True, 0), (False, 10_000)])
+def test_a_fast_replay_lingers_at_exit_so_a_slow_subscriber_gets_the_end(
+        realtime: bool, linger_ms: int) -> None:
+    """A ``--fast`` replay (not realtime) ends long before a subscriber starved of CPU has read
+    it: its socket lingers (bounded) at close so the last poses still reach it; a live daemon
+    drops them, since SIGTERM must end it within a second."""
+    out = make_output("zmq", ZmqSettings(endpoints=("inproc://linger",)),
+                      OutputEnv(zmq_context=zmq.Context.instance(), realtime=realtime))
+    out.open()
+    try:
+        assert out._pub is not None
+        assert out._pub._pub.socket.getsockopt(zmq.LINGER) == linger_ms
+    finally:
+        out.close()
+
+
 def test_config_imports_no_output() -> None:
     """A new output is one module: config.py reaches outputs through the registry only."""
     code = ("import sys, wiimocapd.config; "

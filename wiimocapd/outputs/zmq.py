@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import structlog
 
@@ -138,6 +138,11 @@ def frame_messages(frame: PoseFrame) -> list[tuple[str, dict[str, Any]]]:
     ]
 
 
+#: How long a ``--fast`` replay's socket may take at exit to hand its last messages to slow
+#: subscribers (a live daemon drops them: SIGTERM must end it within a second).
+REPLAY_LINGER_S: Final = 10.0
+
+
 @register_output("zmq")
 class ZmqOutput:
     """The pose stream on ZeroMQ; :meth:`send_pose` only encodes and queues (never blocks a
@@ -166,7 +171,8 @@ class ZmqOutput:
         pub = ZmqPublisher(pc.endpoints, sndhwm=pc.sndhwm, allow_remote=pc.allow_remote,
                            curve_secret_key=secret, curve_client_keys=clients,
                            context=self.env.zmq_context, xpub=True,
-                           max_subscribers=pc.max_subscribers)
+                           max_subscribers=pc.max_subscribers,
+                           linger_s=0.0 if self.env.realtime else REPLAY_LINGER_S)
         self._curve = (secret, clients)
         log.info("publisher_bound", endpoints=pub.endpoints, sndhwm=pc.sndhwm,
                  curve=secret is not None, max_subscribers=pc.max_subscribers)
@@ -214,7 +220,7 @@ class ZmqOutput:
         with self._lock:
             self._closed = True
             if self._pub is not None:
-                self._pub.close()
+                self._pub.close(timeout_s=1.0 if self.env.realtime else REPLAY_LINGER_S + 1.0)
 
     # -- the tick ----------------------------------------------------------------------------
     def poll(self) -> None:
