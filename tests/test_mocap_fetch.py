@@ -108,7 +108,8 @@ def make_tar(members: list[tuple[str, bytes]], comp: str = "gz", *,
 
 
 def large_layout(clips: dict[str, bytes] = CLIPS) -> list[tuple[str, bytes]]:
-    """The layout of ../shared/mocap-large.tar.xz: licence, MD5SUMS, clips in one folder."""
+    """The layout of the large-set archive (mocap-large.tar.xz): licence, MD5SUMS, clips in one
+    folder."""
     manifest = "".join(f"{md5(d)}  {n}\n" for n, d in sorted(clips.items())).encode()
     return ([("mocap-large/LICENSE-CC-BY-NC-4.0.txt", b"Attribution-NonCommercial 4.0\n"),
              ("mocap-large/MD5SUMS", manifest)]

@@ -1,4 +1,5 @@
-"""The fixed whole-clip split of ``../shared/mocap/`` used for every held-out number we report.
+"""The fixed whole-clip split of the 60-clip development set (clips of the
+Bandai-Namco-Research-Motiondataset) used for every held-out number we report.
 
 Whole clips only: adjacent 60 Hz frames are near-duplicates, so a frame-level split would leak.
 ``TEST`` (12 clips) spans the motion types and both datasets (bow, wave goodbye small and big,
