@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from virtual_clock import VirtualClockLoop
+
 from wiimocapd.wiimote.calibration import encode_nunchuk_calibration
 from wiimocapd.wiimote.extension import ExtensionKind
 from wiimocapd.wiimote.session import AccelSample, SessionState, WiimoteSession
@@ -95,13 +97,13 @@ class Remote:
         return [r.ljust(self.pad, b"\x00") if self.pad else r for r in ready]
 
 
-class Rig:
+class Rig(VirtualClockLoop):
     """A session and a Remote on a 2 ms virtual clock; ``sent`` and ``events`` logged."""
 
     def __init__(self, remote: Remote | None = None) -> None:
         self.remote = remote or Remote()
         self.session = WiimoteSession(0)
-        self.t = 0.0
+        self.t, self.dt = 0.0, 0.002
         self.sent: list[tuple[float, bytes]] = []
         self.events: list[object] = []
         self.session.start(self.t)
@@ -116,24 +118,6 @@ class Rig:
     def feed(self, data: bytes) -> None:
         self.events += self.session.receive(data, self.t)
         self._drain()
-
-    def step(self) -> None:
-        self.t = round(self.t + 0.002, 9)
-        self.events += self.session.poll(self.t)
-        self._drain()
-        for data in self.remote.due(self.t):
-            self.feed(data)
-
-    def run_for(self, seconds: float) -> None:
-        end = self.t + seconds
-        while self.t < end:
-            self.step()
-
-    def run_until(self, pred: Callable[[], bool], limit_s: float = 30.0) -> None:
-        end = self.t + limit_s
-        while not pred():
-            assert self.t < end, "condition not reached"
-            self.step()
 
     def nunchuk_samples(self) -> int:
         return sum(isinstance(e, AccelSample) and e.sensor == "nunchuk" for e in self.events)

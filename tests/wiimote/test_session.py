@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import pytest
+from virtual_clock import VirtualClockLoop
 
 from wiimocapd.wiimote.calibration import (
     DEFAULT_NUNCHUK,
@@ -170,7 +171,7 @@ class FakeRemote:
         return ready
 
 
-class Harness:
+class Harness(VirtualClockLoop):
     """Steps a session and a FakeRemote on a virtual clock and logs every report both ways."""
 
     def __init__(self, session: WiimoteSession, remote: FakeRemote, dt: float = 0.002) -> None:
@@ -196,24 +197,6 @@ class Harness:
         self.events += ev
         self._drain()
         return ev
-
-    def step(self) -> None:
-        self.t = round(self.t + self.dt, 9)
-        self.events += self.session.poll(self.t)
-        self._drain()
-        for data in self.remote.due(self.t):
-            self.feed(data)
-
-    def run_for(self, seconds: float) -> None:
-        end = self.t + seconds
-        while self.t < end:
-            self.step()
-
-    def run_until(self, pred: Callable[[], bool], limit_s: float = 30.0) -> None:
-        end = self.t + limit_s
-        while not pred():
-            assert self.t < end, "condition not reached"
-            self.step()
 
     def of(self, kind: type) -> list:  # type: ignore[type-arg]
         return [e for e in self.events if isinstance(e, kind)]
