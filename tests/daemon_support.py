@@ -105,7 +105,6 @@ def run_simulated(config: Any, seconds: float = 2.0, *,
     time, with the bundled model, publishing on ``config.publish.endpoints[0]`` (``inproc://``):
     every message the stream carried, the log, the daemon. ``on_frame(daemon, frame)`` runs
     before each frame is handed over; ``reload`` is the daemon's SIGHUP source."""
-    import threading
 
     import zmq
 
@@ -113,7 +112,6 @@ def run_simulated(config: Any, seconds: float = 2.0, *,
     from wiimocapd.capture.pipeline import run_timeline
     from wiimocapd.capture.snapshot import SnapshotBuffer
     from wiimocapd.daemon import Daemon, FrameSource, load_fitted_model
-    from wiimocapd.publish.publisher import Subscriber
     from wiimocapd.sdnotify import Notifier
 
     buffer = SnapshotBuffer(config.controllers.sensor_names)
@@ -134,18 +132,32 @@ def run_simulated(config: Any, seconds: float = 2.0, *,
     d = box["d"] = Daemon(config, FrameSource("simulate", links, scripted()), fitted,
                           wait_subscriber_s=10.0, reload=reload, context=ctx,
                           notifier=Notifier(None))
+    got, logs = collect_daemon(d, ctx, config.publish.endpoints[0])
+    return got, logs, d
+
+
+def collect_daemon(daemon: Any, ctx: Any, endpoint: str, idle_s: float = 3.0,
+                   join_s: float = 10.0
+                   ) -> tuple[list[tuple[str, dict[str, Any]]], list[dict[str, Any]]]:
+    """Run ``daemon``'s tick loop in a thread, subscribed to everything on ``endpoint`` in
+    ``ctx``: every message until ``idle_s`` without one, and the log. The context is destroyed
+    afterwards; a loop that does not end is stopped (so the test ends either way) and fails."""
+    import threading
+
+    from wiimocapd.publish.publisher import Subscriber
+
     got: list[tuple[str, dict[str, Any]]] = []
-    with Subscriber(config.publish.endpoints[0], [""], rcvhwm=100_000, context=ctx) as sub, \
+    with Subscriber(endpoint, [""], rcvhwm=100_000, context=ctx) as sub, \
             structlog.testing.capture_logs() as logs:
-        th = threading.Thread(target=d.run, daemon=True)
+        th = threading.Thread(target=daemon.run, daemon=True)
         th.start()
-        while (msg := sub.recv(timeout_s=3.0)) is not None:
+        while (msg := sub.recv(timeout_s=idle_s)) is not None:
             got.append(msg)
-        th.join(10)
+        th.join(join_s)
         stuck = th.is_alive()
-        if stuck:  # stop it, so the context can go and the test ends either way
-            d.request_stop("test")
+        if stuck:
+            daemon.request_stop("test")
             th.join(10)
     ctx.destroy(linger=0)
     assert not stuck, "the tick loop did not end"
-    return got, logs, d
+    return got, logs

@@ -7,20 +7,18 @@ over ``inproc://`` to a real SUB socket. Virtual time makes it instant and deter
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 
 import numpy as np
 import structlog
 import zmq
-from daemon_support import model_path
+from daemon_support import collect_daemon, model_path
 
 from wiimocapd.capture import sources
 from wiimocapd.capture.pipeline import run_timeline
 from wiimocapd.capture.snapshot import SensorFrame, SnapshotBuffer
 from wiimocapd.config import parse_config
 from wiimocapd.daemon import Daemon, FrameSource, load_fitted_model
-from wiimocapd.publish.publisher import Subscriber
 from wiimocapd.sdnotify import Notifier
 from wiimocapd.wiimote.commands import set_leds
 from wiimocapd.wiimote.reports import ReportId
@@ -56,23 +54,7 @@ def test_lost_controller_is_flagged_held_and_returns_to_its_slot() -> None:
     ctx = zmq.Context()
     daemon = Daemon(config, source, fitted, wait_subscriber_s=10.0, context=ctx,
                     notifier=Notifier(None))
-    got: list = []
-    with Subscriber("inproc://faults", [""], rcvhwm=100_000, context=ctx) as sub:
-        with structlog.testing.capture_logs() as logs:
-            th = threading.Thread(target=daemon.run, daemon=True)
-            th.start()
-            while True:
-                msg = sub.recv(timeout_s=2.0)
-                if msg is None:
-                    break
-                got.append(msg)
-            th.join(5)
-            stuck = th.is_alive()
-            if stuck:  # stop it, so the context can go and the test ends either way
-                daemon.request_stop("test")
-                th.join(10)
-    ctx.destroy(linger=0)
-    assert not stuck
+    got, logs = collect_daemon(daemon, ctx, "inproc://faults", idle_s=2.0, join_s=5.0)
 
     poses = [b for t, b in got if t == "pose"]
     n = round(END * 60)
