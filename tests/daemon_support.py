@@ -136,20 +136,42 @@ def run_simulated(config: Any, seconds: float = 2.0, *,
     return got, logs, d
 
 
-def collect_daemon(daemon: Any, ctx: Any, endpoint: str, idle_s: float = 3.0,
-                   join_s: float = 10.0
+def open_sockets(ctx: Any, wait_s: float = 3.0) -> list[str]:
+    """The sockets of ``ctx`` still open after ``wait_s`` (closing happens in other threads)."""
+    import zmq
+
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        left = [s for s in list(ctx._sockets) if not s.closed]
+        if not left:
+            return []
+        time.sleep(0.05)
+    return [f"{s.type!r} {s.getsockopt_string(zmq.LAST_ENDPOINT)!r}" for s in left]
+
+
+def collect_daemon(daemon: Any, ctx: Any, endpoint: str, topics: tuple[str, ...] = ("",),
+                   idle_s: float = 3.0, join_s: float = 10.0, rcvhwm: int = 100_000
                    ) -> tuple[list[tuple[str, dict[str, Any]]], list[dict[str, Any]]]:
-    """Run ``daemon``'s tick loop in a thread, subscribed to everything on ``endpoint`` in
-    ``ctx``: every message until ``idle_s`` without one, and the log. The context is destroyed
-    afterwards; a loop that does not end is stopped (so the test ends either way) and fails."""
+    """Run ``daemon``'s tick loop in a thread, subscribed to ``topics`` on ``endpoint`` in
+    ``ctx``: every message until ``idle_s`` without one, and the log. Then the context is
+    destroyed; the test fails if the loop did not end (it is stopped, so the test ends either
+    way), raised, or left a socket open."""
     import threading
 
     from wiimocapd.publish.publisher import Subscriber
 
     got: list[tuple[str, dict[str, Any]]] = []
-    with Subscriber(endpoint, [""], rcvhwm=100_000, context=ctx) as sub, \
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            daemon.run()
+        except BaseException as err:  # noqa: BLE001 - handed to the test
+            errors.append(err)
+
+    with Subscriber(endpoint, list(topics), rcvhwm=rcvhwm, context=ctx) as sub, \
             structlog.testing.capture_logs() as logs:
-        th = threading.Thread(target=daemon.run, daemon=True)
+        th = threading.Thread(target=run, daemon=True)
         th.start()
         while (msg := sub.recv(timeout_s=idle_s)) is not None:
             got.append(msg)
@@ -158,6 +180,10 @@ def collect_daemon(daemon: Any, ctx: Any, endpoint: str, idle_s: float = 3.0,
         if stuck:
             daemon.request_stop("test")
             th.join(10)
+    leaked = open_sockets(ctx)
     ctx.destroy(linger=0)
     assert not stuck, "the tick loop did not end"
+    if errors:
+        raise errors[0]
+    assert not leaked, f"sockets the daemon left open: {leaked}"
     return got, logs

@@ -15,8 +15,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
-import time
 import tracemalloc
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -25,6 +23,7 @@ import numpy as np
 import pytest
 import structlog
 import zmq
+from daemon_support import collect_daemon
 
 from wiimocapd import daemon as daemon_mod
 from wiimocapd.bundled import bundled_model_path
@@ -45,7 +44,6 @@ from wiimocapd.errors import ModelError
 from wiimocapd.model.io import load_model, save_model
 from wiimocapd.model.runtime import load_pose_model
 from wiimocapd.outputs.zmq import warn_if_open
-from wiimocapd.publish.publisher import Subscriber
 from wiimocapd.sdnotify import Notifier
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,17 +70,6 @@ def sim_frames(config: Config, seconds: float, seed: int = 5
     links = sources.simulated_links(sims, buffer, config=config)
     return links, run_timeline(links, buffer, rate_hz=60.0, t_end=seconds,
                                device_clocks=[s.clock for s in sims])
-
-
-def open_sockets(ctx: zmq.Context, wait_s: float = 3.0) -> list[str]:
-    """The sockets of ``ctx`` still open after ``wait_s`` (closing happens in other threads)."""
-    deadline = time.monotonic() + wait_s
-    while time.monotonic() < deadline:
-        left = [s for s in list(ctx._sockets) if not s.closed]
-        if not left:
-            return []
-        time.sleep(0.05)
-    return [f"{s.type!r} {s.getsockopt_string(zmq.LAST_ENDPOINT)!r}" for s in left]
 
 
 def hup_at(t_hup: float) -> Callable[[Daemon, SensorFrame], None]:
@@ -118,33 +105,8 @@ def run_daemon(config: Config, frames: Iterator[SensorFrame], links: list, endpo
     d = Daemon(config, FrameSource("simulate", links, scripted()), fitted,
                wait_subscriber_s=10.0, reload=reload, context=ctx, notifier=Notifier(None))
     box["d"] = d
-    poses: list[dict] = []
-    errors: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            d.run()
-        except BaseException as err:  # noqa: BLE001 - handed to the test
-            errors.append(err)
-
-    with Subscriber(endpoint, ["pose"], rcvhwm=1_000_000, context=ctx) as sub, \
-            structlog.testing.capture_logs() as logs:
-        th = threading.Thread(target=run, daemon=True)
-        th.start()
-        while (msg := sub.recv(timeout_s=3.0)) is not None:
-            poses.append(msg[1])
-        th.join(10)
-        stuck = th.is_alive()
-        if stuck:  # stop it, so the context can go and the test ends either way
-            d.request_stop("test")
-            th.join(10)
-    leaked = open_sockets(ctx)
-    ctx.destroy(linger=0)
-    assert not stuck, "the daemon did not stop at the end of its frames"
-    if errors:
-        raise errors[0]
-    assert not leaked, f"sockets the daemon left open: {leaked}"
-    return poses, logs, d
+    got, logs = collect_daemon(d, ctx, endpoint, ("pose",), rcvhwm=1_000_000)
+    return [body for _, body in got], logs, d
 
 
 def test_the_lag_model_is_refused_at_load(lag_model: Path) -> None:
