@@ -283,3 +283,33 @@ def test_signal_handlers_are_restored_and_an_early_sighup_becomes_a_reload() -> 
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
+
+
+class BadIndicator:
+    """A stage whose LED/rumble wishes raise for a while (a calibration table gone wrong)."""
+
+    def __init__(self, config: Config, context: StageContext) -> None:
+        self.t = 0.0
+
+    def process(self, frame: SensorFrame) -> SensorFrame:
+        self.t = frame.t
+        return frame
+
+    def reload(self, config: Config) -> None:
+        pass
+
+    def indications(self) -> dict[int, tuple[int | None, bool]]:
+        if 0.5 <= self.t < 1.0:
+            raise RuntimeError("no LEDs today")
+        return {1: (0b1001, False)}
+
+
+def test_a_stage_whose_indications_raise_is_logged_and_the_stream_goes_on(registered) -> None:
+    stages_base.register_stage("indicator", order=10)(BadIndicator)
+    config = parse_config({"publish": {"endpoints": ["inproc://stages-indicator"]}})
+    got, logs, d = run_simulated(config, 2.0)
+    poses = [b for t, b in got if t == "pose"]
+    assert [p["seq"] for p in poses] == list(range(120))
+    reports = [e for e in logs if e["event"] == "stage_error"]
+    assert len(reports) == 1 and reports[0]["call"] == "indications", "logged once, then counted"
+    assert d.stages.errors == 30, "every tick of the half second"

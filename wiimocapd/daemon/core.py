@@ -342,15 +342,17 @@ class Daemon:
 
     def _indicate(self) -> None:
         """What the stages want the remotes to show (the calibration's LEDs and rumble), handed
-        to the links: the threads that drive them send it."""
-        for stage in self.stages.stages:
-            indications = getattr(stage, "indications", None)
-            if indications is None:
-                continue
-            shown = indications()
-            for link in self.source.links:
-                if link.slot in shown:
+        to the links: the threads that drive them send it. A link that refuses is logged; the
+        stream goes on."""
+        shown = self.stages.indications()
+        for link in self.source.links:
+            if link.slot in shown:
+                try:
                     link.indicate(*shown[link.slot])
+                except Exception as err:
+                    self.stage_errors += 1
+                    if self.stage_errors == 1 or self.stage_errors % LOG_EVERY == 0:
+                        log.exception("indicate_failed", slot=link.slot, error=str(err))
 
     def _flags(self, raised: tuple[str, ...], frame: SensorFrame,
                jumped: bool) -> tuple[str, ...]:

@@ -149,6 +149,16 @@ class StageChain:
                 out[kind] = dict(value)
         return out
 
+    def indications(self) -> dict[int, tuple[int | None, bool]]:
+        """``{slot: (LED mask or None, rumble)}`` the stages want the remotes to show (later
+        stages win a slot)."""
+        out: dict[int, tuple[int | None, bool]] = {}
+        for kind, stage in zip(self.kinds, self.stages, strict=True):
+            shown = self._optional(kind, stage, "indications")
+            if isinstance(shown, Mapping):
+                out.update(shown)
+        return out
+
     def _optional(self, kind: str, stage: Stage, name: str) -> Any:
         """``stage.name()`` if the stage has it; None (logged) if it raised: a stage's report
         must not end the stream."""
