@@ -75,15 +75,11 @@ def _near(path: Path) -> str:
 
 @dataclass
 class FittedModel:
-    """A loaded model checked against the configured sensors, ready to stream.
-
-    ``perm[i]`` is the frame index of the model's sensor ``i``: the model may list the same
-    sensors in another order than the configuration (slots assigned differently).
-    """
+    """A loaded model checked against the configured sensors, ready to stream (the model may
+    list them in another order: the selection stage reorders the frame)."""
 
     model: Any
     path: Path
-    perm: np.ndarray
     skeleton: Skeleton
     joints_version: int
     estimator: Any = None
@@ -148,13 +144,12 @@ def fit_model(model: Any, path: Path, sensor_names: Sequence[str]) -> FittedMode
         raise ModelError(f"{path}: model does not fit the configured sensors: {'; '.join(parts)}"
                          f" (model: {', '.join(wanted)}; configured [[controllers.slot]]: "
                          f"{', '.join(names)})")
-    perm = np.array([names.index(n) for n in wanted], dtype=np.int64)
     skeleton = model.skeleton  # the canonical T-pose body the poses refer to
     try:
         message = wire.skeleton_message_of(skeleton)
     except WiimocapError as err:
         raise ModelError(f"{path}: skeleton unusable on the wire: {err}") from err
-    return FittedModel(model, path, perm, skeleton, int(message["joints_version"]))
+    return FittedModel(model, path, skeleton, int(message["joints_version"]))
 
 
 def load_fitted_model(config: Config, cli_model: str | None,
@@ -173,7 +168,7 @@ def ready_stream(fitted: FittedModel, config: Config) -> Any:
     it nothing new. ModelError if the model cannot stream."""
     try:
         estimator = fitted.new_stream(config)
-        n = len(fitted.perm)
+        n = len(fitted.sensor_names)
         estimator.step(np.zeros((n, 3)), np.ones(n, dtype=bool))
         estimator.reset()
     except (MemoryError, ValueError, IndexError, TypeError, FloatingPointError) as err:

@@ -13,7 +13,6 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import structlog
@@ -55,13 +54,6 @@ class MountingContext:
     slots: tuple[int, ...]
     controllers: Callable[[], Sequence[Any]]
     live: bool = False
-
-
-def controllers_of_links(links: Sequence[Any]) -> Callable[[], list[SimpleNamespace]]:
-    """``controllers()`` of running capture links (read at each call: a replay pass replaces
-    them)."""
-    return lambda: [SimpleNamespace(slot=lk.slot, address=(lk.serial or "").upper() or None,
-                                    connected=bool(lk.connected)) for lk in links]
 
 
 class MountingService:
