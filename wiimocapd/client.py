@@ -242,21 +242,25 @@ class StreamSkeleton:
                 out.append([positions[i][0] + d[0], positions[i][1] + d[1], positions[i][2] + d[2]])
         return out
 
-    def tpose_world(self, quat: Sequence[Sequence[float]]) -> list[Quat]:
-        """Each joint's world rotation relative to its T-pose orientation (identity in T-pose)."""
+    def tpose_world(self, quat: Sequence[Sequence[float]],
+                    world_rotations: Sequence[Quat] | None = None) -> list[Quat]:
+        """Each joint's world rotation relative to its T-pose orientation (identity in T-pose).
+        ``world_rotations``: those of ``quat`` if already computed (:meth:`world`,
+        :meth:`grounded`), so forward kinematics runs once."""
         if self.rest != "tpose":
             raise WireError("skeleton.rest is 'bind': this skeleton has no T-pose to relate to")
-        _, rot = self.world(quat)
+        rot = self.world(quat)[1] if world_rotations is None else world_rotations
         return [qnormalize(qmul(r, qconj(t))) for r, t in zip(rot, self.rest_world, strict=True)]
 
-    def tpose_local(self, quat: Sequence[Sequence[float]]) -> list[Quat]:
+    def tpose_local(self, quat: Sequence[Sequence[float]],
+                    world_rotations: Sequence[Quat] | None = None) -> list[Quat]:
         """Local rotations relative to the T-pose, in T-pose bone frames aligned with the world.
 
         This is what a humanoid rig whose T-pose has identity bone rotations (VRM, a Unity
         humanoid's normalised pose, Godot's and Blender's rest after a T-pose apply) takes as
         its bones' local rotations: with ``tpose_offsets`` it reproduces this pose exactly.
         """
-        d = self.tpose_world(quat)
+        d = self.tpose_world(quat, world_rotations)
         return [d[i] if p < 0 else qnormalize(qmul(qconj(d[p]), d[i]))
                 for i, p in enumerate(self.parents)]
 

@@ -61,8 +61,8 @@ class VmcEncoder:
                  tracking: bool = True) -> list[bytes]:
         """The frame's messages in order: OK, T, Root/Pos, one Bone/Pos per humanoid bone."""
         sk = self.skeleton
-        local = sk.tpose_local(quat)
-        pos, _, _ = sk.grounded(quat, self.scale)
+        pos, rot, _ = sk.grounded(quat, self.scale)
+        local = sk.tpose_local(quat, rot)
         out = [osc.message("/VMC/Ext/OK", 1, CALIBRATED, NORMAL_MODE, 1 if tracking else 0),
                osc.message("/VMC/Ext/T", float(t)),
                osc.message("/VMC/Ext/Root/Pos", "root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)]

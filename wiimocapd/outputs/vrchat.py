@@ -75,8 +75,8 @@ class VrchatEncoder:
 
     def messages(self, quat: Sequence[Sequence[float]]) -> list[bytes]:
         sk = self.skeleton
-        pos, _, _ = sk.grounded(quat, self.scale)
-        rot = sk.tpose_world(quat)
+        pos, world, _ = sk.grounded(quat, self.scale)
+        rot = sk.tpose_world(quat, world)
         out = []
         for n, i in self.trackers:
             out.append(osc.message(f"/tracking/trackers/{n}/position", *unity_position(pos[i])))
