@@ -18,7 +18,7 @@ from ..publish import wire
 from ..viewer.server import DEFAULT_HTTP, Bridge, ViewerServer, parse_http
 from .base import OutputEnv, OutputFailed, PoseFrame, StatusFrame
 from .registry import register_output
-from .zmq import frame_messages
+from .zmq import frame_messages, status_body
 
 
 @dataclass(frozen=True)
@@ -66,8 +66,7 @@ class ViewerOutput:
         self.bridge.publish(wire.TOPIC_SKELETON, wire.skeleton_message_of(skeleton))
 
     def send_status(self, status: StatusFrame) -> None:
-        self.bridge.publish(wire.TOPIC_STATUS, wire.status_message(
-            t=status.t, controllers=status.controllers))
+        self.bridge.publish(wire.TOPIC_STATUS, status_body(status))
 
     def send_pose(self, frame: PoseFrame) -> None:
         if self.bridge.clients:  # nobody looking: nothing to build

@@ -123,6 +123,12 @@ def _curve_keys(pc: ZmqSettings) -> tuple[str | None, list[str] | None]:
     return secret, clients
 
 
+def status_body(status: StatusFrame) -> dict[str, Any]:
+    """The ``status`` message of a status frame (the viewer output sends it too)."""
+    return wire.status_message(t=status.t, controllers=status.controllers,
+                               mounting=status.stages.get("calibration"))
+
+
 def frame_messages(frame: PoseFrame) -> list[tuple[str, dict[str, Any]]]:
     """A tick's ``pose`` and ``sensors`` messages (the viewer output sends them too)."""
     blend = frame.blend
@@ -248,9 +254,7 @@ class ZmqOutput:
 
     def send_status(self, status: StatusFrame) -> None:
         self._skeleton_if_due(status.t)
-        self._publish(wire.TOPIC_STATUS, wire.status_message(
-            t=status.t, controllers=status.controllers,
-            mounting=status.stages.get("calibration")))
+        self._publish(wire.TOPIC_STATUS, status_body(status))
 
     def send_pose(self, frame: PoseFrame) -> None:
         self._skeleton_if_due(frame.t)
