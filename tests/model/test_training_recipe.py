@@ -12,6 +12,7 @@ from wiimocapd.errors import ModelError
 from wiimocapd.model import features as F
 from wiimocapd.model.balance import balanced_weights, clip_group
 from wiimocapd.model.methods.network import MLP
+from wiimocapd.skeleton import quat
 from wiimocapd.training.fit import train_model
 from wiimocapd.model.splits import TEST, TEST_STYLES, large_split_names
 from wiimocapd.training.recipes import FULL, Recipe, training_database
@@ -78,11 +79,38 @@ def test_train_model_strides_frames_and_refuses_bad_training_options():
     m = train_model(db, "limbnet", seed=0, frame_stride=2, balance="content-style",
                     n_nets=1, hidden=[8], steps=20)
     assert m.header["training"] == {"balance": "content-style", "frame_stride": 2,
-                                    "frames": 180, "clips": 3}
+                                    "lead_frames": 0, "frames": 180, "clips": 3}
+    assert m.lead_frames == 0
     with pytest.raises(ModelError, match="frame_stride"):
         train_model(db, "limbnet", frame_stride=0)
+    for bad in (-1, 31, 2.5, True):
+        with pytest.raises(ModelError, match="lead_frames"):
+            train_model(db, "ridge", lead_frames=bad)
     with pytest.raises(ModelError, match="cannot weight"):
         train_model(db, "ridge", balance="content-style")
+
+
+def test_a_lead_trains_each_window_on_the_pose_that_many_frames_later():
+    """``lead_frames=k``: every window's target is its clip's pose k frames on; a 1-nearest-
+    neighbour model given its own training sensors then returns exactly those later poses,
+    and the offline path delays them back onto the motion."""
+    db = synthetic_db(n_clips=2, frames=120)
+    k = 5
+    m = train_model(db, "knn", k=1, lead_frames=k, cutoff_hz=0.0, causal_cutoff_hz=0.0)
+    assert m.lead_frames == k and m.header["lead_frames"] == k
+    assert m.header["training"]["frames"] == 2 * (120 - k)  # no target past a clip's end
+    first = db.clip == 0
+    gt = F.tilt_only(db.quats[first])
+    est = m.predict(db.sensors_g[first], smooth="none")
+
+    def err(a, b):
+        return float(np.degrees(quat.geodesic_angle(a, b)).mean())
+
+    assert err(est[:-k], gt[k:]) < 1e-3  # the pose k frames later, exactly
+    assert err(est[:-k], gt[:-k]) > 0.5  # not the pose of the window's own frame
+    offline = m.predict(db.sensors_g[first], smooth="offline")
+    np.testing.assert_allclose(offline[k:], est[:-k], atol=1e-6)
+    assert err(offline[k:], gt[k:]) < 1e-3
 
 
 def test_a_clip_gets_the_same_sensors_in_any_set_and_order():

@@ -50,8 +50,8 @@ from wiimocapd.skeleton.canonical import (
 )
 from wiimocapd.skeleton.skeleton import Skeleton
 
-__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep", "StreamingEstimator",
-           "frame_availability", "load_pose_model"]
+__all__ = ["MAX_LEAD_FRAMES", "MODEL_FORMAT", "MODEL_VERSION", "PoseModel", "StreamStep",
+           "StreamingEstimator", "frame_availability", "load_pose_model"]
 
 MODEL_FORMAT = "wiimocapd.pose_model"
 MODEL_VERSION = 1
@@ -63,6 +63,8 @@ MAX_HELD_TICKS = 15
 #: not choose it freely.
 MAX_LAG_FRAMES = 600
 MAX_LAGS = 64
+#: The furthest ahead a model may be trained to predict (``lead_frames``), 0.5 s at 60 Hz.
+MAX_LEAD_FRAMES = 30
 
 
 def frame_availability(connected: NDArray[np.bool_], ticks_since_fresh: NDArray[np.integer],
@@ -144,6 +146,10 @@ class PoseModel:
         self.filter_order = int(sm["order"])
         self.rate_hz = float(header.get("rate_hz", 60.0))
         self.lags = tuple(int(v) for v in header["lags"])
+        #: frames ahead of its newest input the method predicts (``lead_frames``; 0 in files
+        #: written before it existed): live, that pays for the causal filter's delay; the
+        #: offline path delays the estimate by as much, so it stays aligned with the motion
+        self.lead_frames = int(header.get("lead_frames", 0))
 
     # -- properties -----------------------------------------------------------------------------
 
@@ -247,7 +253,12 @@ class PoseModel:
         return self.to_canonical(q) if canonical else q
 
     def _smooth(self, V: NDArray[np.float64], smooth: str) -> NDArray[np.float64]:
-        if smooth == "offline" and self.cutoff_hz > 0:
+        if smooth == "offline":
+            k = min(self.lead_frames, len(V) - 1)
+            if k > 0:  # the estimate of frame t is the prediction made k frames before it
+                V = np.concatenate([np.repeat(V[:1], k, axis=0), V[:-k]])
+            if self.cutoff_hz <= 0:
+                return V
             return ZeroPhaseLowPass(self.cutoff_hz, self.rate_hz, self.filter_order).filter(V)
         live = self.causal_filter() if smooth == "causal" else None
         return V if live is None else live.filter(V)
@@ -392,6 +403,11 @@ def load_pose_model(path: str | os.PathLike[str]) -> PoseModel:
                 for v in lags):
             raise bad(f"lags: expected 1..{MAX_LAGS} frame offsets in 0..{MAX_LAG_FRAMES}, "
                       f"got {str(lags)[:80]}")
+        lead = header.get("lead_frames", 0)
+        if not isinstance(lead, int) or isinstance(lead, bool) or not (
+                0 <= lead <= MAX_LEAD_FRAMES):
+            raise bad(f"lead_frames: expected a whole number of frames in 0..{MAX_LEAD_FRAMES}, "
+                      f"got {str(lead)[:40]}")
         method = header["method"]
         if method not in METHODS:
             raise bad(f"unknown method {method!r}; this wiimocapd knows {', '.join(METHODS)}")

@@ -15,7 +15,7 @@ from ..errors import ModelError
 from ..model import features as F
 from ..model.balance import balanced_weights
 from ..model.methods import DEFAULT_METHOD, METHODS
-from ..model.runtime import MODEL_FORMAT, MODEL_VERSION, PoseModel
+from ..model.runtime import MAX_LEAD_FRAMES, MODEL_FORMAT, MODEL_VERSION, PoseModel
 from .dataset import Database
 
 __all__ = ["train_model"]
@@ -57,7 +57,9 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     ``sensors`` restricts the model to some of the layout's sensors (default all). ``params``
     go to the method, except ``cutoff_hz`` / ``causal_cutoff_hz`` / ``filter_order`` (smoothing;
     defaults per method; the causal cutoff defaults to the method's own live default, or to
-    ``cutoff_hz`` for methods without one).
+    ``cutoff_hz`` for methods without one), ``lead_frames`` (how far past a window's newest
+    frame its target pose is; the method's ``default_lead_frames``), ``frame_stride`` and
+    ``balance``.
     """
     if method not in METHODS:
         raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
@@ -73,6 +75,10 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     stride = params.pop("frame_stride", 1)
     if not isinstance(stride, int) or isinstance(stride, bool) or not 1 <= stride <= 100:
         raise ModelError(f"frame_stride: expected a whole number from 1 to 100, got {stride!r}")
+    lead = params.pop("lead_frames", cls.default_lead_frames)
+    if not isinstance(lead, int) or isinstance(lead, bool) or not 0 <= lead <= MAX_LEAD_FRAMES:
+        raise ModelError(f"lead_frames: expected a whole number from 0 to {MAX_LEAD_FRAMES}, "
+                         f"got {lead!r}")
     cutoff = float(params.pop("cutoff_hz", cls.default_cutoff_hz))
     causal = params.pop("causal_cutoff_hz", cls.default_causal_cutoff_hz)
     causal = cutoff if causal is None else float(causal)
@@ -92,7 +98,11 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     # every stride-th frame: at 60 Hz from 30 fps mocap neighbours are near-duplicates, and a
     # large database's windows would not fit in memory otherwise
     rows = np.arange(0, len(clip), stride, dtype=np.int64)
-    Q = F.tilt_only(db.quats[rows])
+    # each window learns the pose ``lead`` frames after its newest frame (same clip): the
+    # live filter's delay is paid for in training, where the sensors show the motion coming
+    rows = rows[(rows + lead < len(clip)) & (clip[np.minimum(rows + lead, len(clip) - 1)]
+                                            == clip[rows])]
+    Q = F.tilt_only(db.quats[rows + lead])
     ref = F.reference_rotations(Q)
     Y = F.encode_poses(Q, ref)
     mu, sd = F.fit_scaler(X[rows])
@@ -112,7 +122,8 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
             progress=progress, sample_weight=weights)
     hdr = _hdr_base(db, method, used, est.window_lags, cutoff, causal, order, seed)
     hdr["trained_at_unix"] = None  # kept None: identical inputs give byte-identical headers
+    hdr["lead_frames"] = lead
     hdr["params"] = est.get_params()
-    hdr["training"] = {"balance": balance, "frame_stride": stride,
+    hdr["training"] = {"balance": balance, "frame_stride": stride, "lead_frames": lead,
                        "frames": int(len(rows)), "clips": len(db.clips)}
     return PoseModel(est, hdr, ref, mu, sd)

@@ -41,6 +41,9 @@ class PoseMethod(BaseEstimator):
     default_cutoff_hz: ClassVar[float] = 6.0
     #: the live (causal) filter's default cutoff; None: the same as ``default_cutoff_hz``
     default_causal_cutoff_hz: ClassVar[float | None] = None
+    #: how many frames past its newest input the method learns to predict (train_model's
+    #: ``lead_frames``): the delay of the live filter and the link, paid for in training
+    default_lead_frames: ClassVar[int] = 0
     #: whether ``fit`` takes per-row sampling weights (train_model's ``balance``)
     takes_sample_weight: ClassVar[bool] = False
     #: blend weights of the last predict call, for ``StreamStep.blend`` (None: no blending)
