@@ -99,18 +99,19 @@ def test_a_lead_trains_each_window_on_the_pose_that_many_frames_later():
     m = train_model(db, "knn", k=1, lead_frames=k, cutoff_hz=0.0, causal_cutoff_hz=0.0)
     assert m.lead_frames == k and m.header["lead_frames"] == k
     assert m.header["training"]["frames"] == 2 * (120 - k)  # no target past a clip's end
-    first = db.clip == 0
-    gt = F.tilt_only(db.quats[first])
-    est = m.predict(db.sensors_g[first], smooth="none")
 
     def err(a, b):
         return float(np.degrees(quat.geodesic_angle(a, b)).mean())
 
-    assert err(est[:-k], gt[k:]) < 1e-3  # the pose k frames later, exactly
-    assert err(est[:-k], gt[:-k]) > 0.5  # not the pose of the window's own frame
-    offline = m.predict(db.sensors_g[first], smooth="offline")
-    np.testing.assert_allclose(offline[k:], est[:-k], atol=1e-6)
-    assert err(offline[k:], gt[k:]) < 1e-3
+    for c in (0, 1):
+        one = db.clip == c
+        gt = F.tilt_only(db.quats[one])
+        est = m.predict(db.sensors_g[one], smooth="none")
+        assert err(est[:-k], gt[k:]) < 1e-3  # the pose k frames later, exactly
+        assert err(est[:-k], gt[:-k]) > 0.5  # not the pose of the window's own frame
+        offline = m.predict(db.sensors_g[one], smooth="offline")
+        np.testing.assert_allclose(offline[k:], est[:-k], atol=1e-6)
+        assert err(offline[k:], gt[k:]) < 1e-3
 
 
 def test_a_clip_gets_the_same_sensors_in_any_set_and_order():

@@ -30,6 +30,7 @@ import math
 import re
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -82,16 +83,36 @@ def offset_from_comments(comments: list[str]) -> float | None:
     return None
 
 
-def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
-                  smooth: str = "offline", drop: tuple[str, ...] = (),
-                  score: str = "after-calibration", calibration: str = "recording"
-                  ) -> tuple[dict[str, Any], Any, Any]:
-    """Metrics of one recording against its ground truth; also (estimate, ground truth)."""
+@dataclass
+class ScoredPair:
+    """One recording made ready to score: the model's input frames (after the recording's own
+    stages), which of them meet which ground-truth frames, and the body to score on."""
+
+    clip: str
+    X: Any  # (n, 3 * n_sensors) g, the model's input per capture frame
+    available: Any  # (n, n_sensors) bool
+    take_frames: Any  # indices of the scored ground-truth frames
+    record_frames: Any  # the capture frame each of them meets
+    gt: Any  # (len(take_frames), J, 4) canonical ground truth
+    body: Any  # the canonical body with the ground truth's bone lengths
+
+    def score(self, est_all: Any, step_times_s: Any = None) -> dict[str, Any]:
+        """Metrics of an estimate of every capture frame (n, J, 4) on the scored frames."""
+        from ..model.metrics import clip_metrics
+
+        return {"clip": self.clip, **clip_metrics(self.body, est_all[self.record_frames],
+                                                  self.gt, 60.0, step_times_s)}
+
+
+def prepare_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
+                 drop: tuple[str, ...] = (), score: str = "after-calibration",
+                 calibration: str = "recording") -> ScoredPair:
+    """A recording through the capture pipeline and its stages, paired with its ground truth
+    (see :func:`evaluate_pair`)."""
     import numpy as np
 
     from ..config import parse_config
     from ..errors import ConfigError
-    from ..model.metrics import clip_metrics
     from ..stages import model_inputs, offline_stages
     from ..synthesis.sync_take import replay_frames, sync_recording
     from ..synthesis.takes import load_take
@@ -125,16 +146,6 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     calibrated_at = done[0] if done else None
     for name in drop:
         av[:, model.sensor_names.index(name)] = False
-    # the live path frame by frame (timed); with --smooth causal its output is the estimate
-    st = model.stream()
-    times = np.empty(len(frames))
-    live = np.empty((len(frames), len(model.joint_names), 4))
-    for i in range(len(frames)):
-        a = X[i].reshape(-1, 3)
-        t0 = time.perf_counter()
-        live[i] = st.step(a, av[i]).quat
-        times[i] = time.perf_counter() - t0
-    est_all = live if smooth == "causal" else model.predict(X, av, smooth=smooth)
     rate = 60.0
     ticks = np.rint((np.arange(take.n_frames) / rate + off) * rate).astype(int) - 1
     ok = (ticks >= 0) & (ticks < len(frames))
@@ -146,11 +157,32 @@ def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
     ti, ri = np.nonzero(ok)[0], ticks[ok]
     if len(ti) < 4:
         raise ConfigError(f"{hid}: fewer than 4 frames overlap the ground truth {bvh}")
-    est, gt = est_all[ri], take.pose.local_rotations[ti]
     body = canonical_body(take.skeleton.names, take.skeleton.parents,
                           take.skeleton.bone_lengths())
-    m = clip_metrics(body, est, gt, rate, times)
-    return {"clip": take.name.removesuffix(".gt"), **m}, est, gt
+    return ScoredPair(take.name.removesuffix(".gt"), X, av, ti, ri,
+                      take.pose.local_rotations[ti], body)
+
+
+def evaluate_pair(model: Any, bvh: str, hid: str, offset: str = "comment",
+                  smooth: str = "offline", drop: tuple[str, ...] = (),
+                  score: str = "after-calibration", calibration: str = "recording"
+                  ) -> tuple[dict[str, Any], Any, Any]:
+    """Metrics of one recording against its ground truth; also (estimate, ground truth)."""
+    import numpy as np
+
+    pair = prepare_pair(model, bvh, hid, offset, drop, score, calibration)
+    X, av = pair.X, pair.available
+    # the live path frame by frame (timed); with --smooth causal its output is the estimate
+    st = model.stream()
+    times = np.empty(len(X))
+    live = np.empty((len(X), len(model.joint_names), 4))
+    for i in range(len(X)):
+        a = X[i].reshape(-1, 3)
+        t0 = time.perf_counter()
+        live[i] = st.step(a, av[i]).quat
+        times[i] = time.perf_counter() - t0
+    est_all = live if smooth == "causal" else model.predict(X, av, smooth=smooth)
+    return pair.score(est_all, times), est_all[pair.record_frames], pair.gt
 
 
 def format_table(rows: list[dict[str, Any]], overall: dict[str, Any], title: str = "") -> str:

@@ -109,7 +109,7 @@ def train_model(db: Database, method: str = DEFAULT_METHOD, sensors: list[str] |
     Z = F.standardise(X, mu, sd)
     del X
     W = F.windows(Z, est.window_lags, F.sequence_starts(clip), est.window_pool,
-                  rows=None if stride == 1 else rows)
+                  rows=None if len(rows) == len(clip) else rows)
     del Z
     try:
         weights = balanced_weights(clip[rows], [str(c.get("name", i))
