@@ -84,12 +84,22 @@ def test_model_trained_on_a_mix_of_skeletons_loads_streams_and_evaluates(tmp_pat
     assert len(poses) > 100 and all(p["joints_version"] == skel["joints_version"] for p in poses)
 
 
-def test_bundled_model_serves_canonical_poses():
-    """Its raw outputs are relative to the Bandai bind pose; what it returns is canonical."""
+def test_a_model_file_of_the_bandai_bind_pose_serves_canonical_poses(tmp_path):
+    """Files trained before the canonical space (the bundled model until issue 21) hold
+    rotations and strap faces relative to the Bandai bind pose; what they return is canonical."""
+    import json
+
+    from synthetic_db import synthetic_db
+
     from wiimocapd.model.runtime import load_pose_model
     from wiimocapd.skeleton.canonical import to_canonical
+    from wiimocapd.training.fit import train_model
 
-    model = load_pose_model(BUNDLED)
+    old = train_model(synthetic_db(n_clips=2, frames=120), "ridge")
+    header = json.loads((FIX / "models" / "bandai-bind-pose-header.json").read_text())
+    old.header.update(jointset=header["jointset"], layout=header["layout"])
+    old.save(tmp_path / "bandai.npz")
+    model = load_pose_model(tmp_path / "bandai.npz")
     assert not model.source_skeleton.is_canonical and model.skeleton.is_canonical
     assert model.source_skeleton.name == "bandai"
     from wiimocapd.layout import DEFAULT_LAYOUT
@@ -122,8 +132,8 @@ def test_export_onto_a_skeleton(tmp_path, skeleton, capsys):
         np.testing.assert_allclose([j.offset for j in clip.joints], [j.offset for j in src.joints])
     else:
         assert clip.joints[0].name == "Hips" and len(clip.joints) == 18
-    if skeleton == "model":  # the raw outputs on the model's own rest: the pre-canonical export
-        assert np.abs(clip.joints[1].offset - [0.157, 0.0, 0.0]).max() < 0.01
+    if skeleton == "model":  # the bundled model learnt canonical rotations: its own rest is
+        np.testing.assert_allclose(clip.joints[1].offset, [0.0, 0.157, 0.0], atol=1e-3)  # that
     if skeleton == "canonical":
         np.testing.assert_allclose(clip.joints[1].offset, [0.0, 0.157, 0.0])
     # every skeleton gives the same canonical poses back

@@ -111,7 +111,8 @@ def test_eval_lag_reads_a_recording_delayed_by_a_known_time(tmp_path):
     (100 ms) later reads 50 (100) ms more lag, within 2 ms. The delays are multiples of 50 ms,
     the period in which the 100 Hz reports and the 60 Hz ticks repeat their phase, so the
     frames are the same ones 3 (6) ticks later; other delays change which reports fall in
-    which tick and read a few ms more or less."""
+    which tick and read a few ms more or less. (The error may rise or fall: a model that runs
+    early on this clip, a training clip of the bundled model, comes closer to the motion.)"""
     from wiimocapd.commands.evaluate import evaluate_pair
 
     m = load_pose_model(DEFAULT)
@@ -122,4 +123,3 @@ def test_eval_lag_reads_a_recording_delayed_by_a_known_time(tmp_path):
             got = evaluate_pair(m, str(DEMO_GT), str(late), smooth=smooth)[0]
             assert got["lag_ms"] - base["lag_ms"] == pytest.approx(1000.0 * delay_s, abs=2.0), \
                 (smooth, delay_s)
-            assert got["angle_err_deg"] > base["angle_err_deg"] + 1.0

@@ -196,6 +196,7 @@ def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[floa
     if not lags:
         return [("motion-to-pose lag", "no complete pass of the recording received")]
     la = np.array(lags)
+    seen_ms = float(np.median(la) + pct(delay_ms, 50))
     return [
         (
             "motion-to-pose lag",
@@ -214,8 +215,8 @@ def motion_lag(kept: list[tuple[int, float, np.ndarray]], pass_starts: list[floa
         (
             "  tick -> subscriber",
             f"p50 {pct(delay_ms, 50):.2f} ms, p99 {pct(delay_ms, 99):.2f} "
-            f"ms: a client sees the motion ~{np.median(la) + pct(delay_ms, 50):.0f} "
-            f"ms late (lag + this)",
+            f"ms: a client sees the motion ~{abs(seen_ms):.0f} ms "
+            f"{'late' if seen_ms >= 0 else 'early'} (lag + this)",
         ),
     ]
 

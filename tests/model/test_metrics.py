@@ -32,8 +32,10 @@ def test_identical_is_zero():
     q = _motion()
     m = metrics.clip_metrics(_skeleton(), q, q)
     assert m["frames"] == 240
-    for k in ("angle_err_deg", "rms_eq4_rad", "pos_err_cm", "lag_ms"):
+    for k in ("angle_err_deg", "rms_eq4_rad", "pos_err_cm"):
         assert m[k] == pytest.approx(0.0, abs=1e-6), k
+    # the delay is exact to the frame; the parabola below a frame is within a 1,000th of one
+    assert m["lag_ms"] == pytest.approx(0.0, abs=0.02)
     assert m["jitter_ratio"] == pytest.approx(1.0)
     assert set(metrics.METRIC_KEYS) <= set(m)
 
@@ -79,8 +81,8 @@ def test_lag_of_a_delayed_estimate():
 def test_lag_is_the_correlation_peak_nearest_zero():
     """Periodic motion (a gait) correlates again a cycle later, and that peak can be the
     higher one: here the estimate is a mix of the motion 3 frames late and, stronger, 27 frames
-    late; the reported lag is the nearer peak, ~50 ms (the flank of the stronger peak pulls the
-    interpolated maximum 2 ms towards it), not 450 ms. A peak under half the highest is not a
+    late; the reported lag is the nearer peak, ~50 ms (the two overlapping peaks move the
+    interpolated maximum by a few ms: 46.6 ms), not 450 ms. A peak under half the highest is not a
     lag (a 20 % echo 2 frames early); a constant estimate has none."""
     rng = np.random.default_rng(1)
     kernel = np.hanning(15)
@@ -92,11 +94,11 @@ def test_lag_is_the_correlation_peak_nearest_zero():
                                     ang[100 - delay:700 - delay])
 
     est = quat.exp(0.6 * quat.log(motion(3)) + 1.0 * quat.log(motion(27)))
-    assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0, abs=2.5)
+    assert metrics.lag_ms(est, motion(0)) == pytest.approx(50.0, abs=4.0)
     echo = quat.exp(1.0 * quat.log(motion(20)) + 0.2 * quat.log(motion(-2)))
     assert metrics.lag_ms(echo, motion(0)) == pytest.approx(1000.0 * 20 / 60, abs=1.0)
     assert np.isnan(metrics.lag_ms(np.repeat(motion(0)[:1], 600, axis=0), motion(0)))
-    assert metrics.lag_ms(motion(0), motion(0)) == 0.0
+    assert metrics.lag_ms(motion(0), motion(0)) == pytest.approx(0.0, abs=0.02)
 
 
 def test_jitter_ratio_grows_with_noise():

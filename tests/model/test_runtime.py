@@ -298,7 +298,7 @@ def test_live_filter_has_its_own_cutoff(db, tmp_path):
     m8 = train_model(db.subset([0, 1]), "limbheads", causal_cutoff_hz=8.0, **kw)
     assert m4.header["smoothing"]["cutoff_hz"] == m8.header["smoothing"]["cutoff_hz"] == 4.0
     default = train_model(db.subset([0, 1]), "limbheads", **kw)
-    assert (default.causal_cutoff_hz, default.lead_frames) == (3.5, 6)  # the method's own
+    assert (default.causal_cutoff_hz, default.lead_frames) == (3.0, 6)  # the method's own
     assert train_model(db.subset([0, 1]), "ridge", cutoff_hz=3.0).causal_cutoff_hz == 3.0
     np.testing.assert_array_equal(m4.predict(X), m8.predict(X))  # offline: the same filter
     assert np.abs(m4.predict(X, smooth="causal") - m8.predict(X, smooth="causal")).max() > 1e-4

@@ -6,7 +6,7 @@ and aligned by the fist strikes; --database DB.npz skips both. --sensors trains 
 the eight sensors (comma-separated names). --param KEY=VALUE overrides a method parameter
 (JSON values, e.g. --param n_nets=2 --param hidden=[128,128]; cutoff_hz and causal_cutoff_hz
 set the offline and the live smoothing, lead_frames how many frames past its window each
-estimate looks: limbheads' 6 make up for its 3.5 Hz live filter, 0 suits offline use).
+estimate looks: limbheads' 6 make up for its 3 Hz live filter, 0 suits offline use).
 """
 
 from __future__ import annotations

@@ -19,9 +19,9 @@ Conventions (all documented in the eval output):
   positions, estimate / ground truth (1 = as smooth as the mocap).
 - ``lag_ms``: how far the estimate trails the motion, ms (positive = late): the delay at the
   peak nearest zero (of those at least half the highest) of the normalised cross-correlation
-  (Pearson, over the overlap) of all joints' mean-removed rotation-vector trajectories
-  (``log(ref* q)`` per joint, 54 signals), searched over +-0.5 s and refined below a frame by
-  a parabola through the peak; NaN for an estimate that hardly moves (the mean pose). Both
+  (Pearson, the same mocap frames at every delay) of all joints' mean-removed rotation-vector
+  trajectories (``log(ref* q)`` per joint, 54 signals), searched over +-0.5 s and refined below
+  a frame by a parabola through the peak; NaN for an estimate that hardly moves. Both
   trajectories are on the capture clock: the pose of the frame at tick t against the mocap
   at t (see docs/model.md, "lag_ms").
 """
@@ -109,10 +109,12 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     """How far the estimate trails the motion (ms, positive = late; docs/model.md, "lag_ms").
 
     The delay that best aligns the estimated with the true joint trajectories: the normalised
-    cross-correlation (Pearson over the overlap) of all joints' mean-removed rotation vectors
-    (relative to the mocap's mean pose, root tilt only) at every whole-frame delay within
-    ``max_lag_s``; of its peaks at least half as high as the highest, the one nearest zero
-    (walking correlates again a cycle or half a cycle later, and that peak can be higher);
+    cross-correlation (Pearson) of all joints' mean-removed rotation vectors (relative to the
+    mocap's mean pose, root tilt only) at every whole-frame delay within ``max_lag_s`` (at most
+    a third of the clip), always over the same mocap frames (the clip less that many at each
+    end), so that delaying the estimate by d frames moves the whole curve by d; of its peaks
+    at least half as high as the highest, the one nearest zero (walking correlates again a
+    cycle or half a cycle later, and that peak can be higher);
     refined to a fraction of a frame by the parabola through the peak and its two neighbours.
     NaN when the estimate hardly moves (rms motion under a tenth of the mocap's, e.g. the
     mean pose) or never correlates positively with the motion."""
@@ -121,7 +123,10 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     ref = quat.mean_quaternion(_tilt(gt), axis=0)
     sg, se = _motion_signals(gt, ref), _motion_signals(est, ref)
     n = len(sg)
-    m = min(int(round(max_lag_s * rate_hz)), n - 2)
+    # the motion compared is the same frames at every delay (the clip less m frames at each
+    # end, at least a third of it): a pure delay of the estimate then moves the whole curve,
+    # and what falls off the clip's ends cannot tilt it
+    m = min(int(round(max_lag_s * rate_hz)), (n - 1) // 3)
     if m < 1:
         return 0.0
     eg = float(np.mean(sg * sg))
@@ -130,10 +135,11 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
         return float("nan")
     lags = np.arange(-m, m + 1)
     c = np.zeros(len(lags))
+    b = sg[m:n - m]
     for i, lag in enumerate(lags):
-        # estimate late by `lag`: est[t + lag] ~ gt[t]; normalised over the overlap (Pearson),
-        # so an exact copy scores 1 at its true delay and nothing scores higher
-        a, b = (se[lag:], sg[: n - lag]) if lag >= 0 else (se[: n + lag], sg[-lag:])
+        # estimate late by `lag`: est[t + lag] ~ gt[t]; normalised (Pearson), so an exact
+        # copy scores 1 at its true delay and nothing scores higher
+        a = se[m + lag:n - m + lag]
         den = np.sqrt(np.sum(a * a) * np.sum(b * b))
         c[i] = np.sum(a * b) / den if den > 0 else 0.0
     top = float(c.max())

@@ -269,10 +269,10 @@ class LimbHeads(LimbNet):
     name = "limbheads"
     default_cutoff_hz: ClassVar[float] = 4.0
     #: live: each window learns the pose 6 frames (100 ms) after its newest frame, and the
-    #: causal low-pass at 3.5 Hz; together they trail the motion by ~20 ms at the mocap's
-    #: smoothness, the best live error of the leads and cutoffs tried on the held-out split
-    #: (docs/model.md, "Live lag")
-    default_causal_cutoff_hz: ClassVar[float | None] = 3.5
+    #: causal low-pass at 3 Hz; of the leads and cutoffs tried on the held-out split, the least
+    #: live error with room under both targets (lag <= 25 ms, jitter <= 0.9; docs/model.md,
+    #: "Live lag")
+    default_causal_cutoff_hz: ClassVar[float | None] = 3.0
     default_lead_frames: ClassVar[int] = 6
     #: each limb's sensors (Wii Remote, Nunchuk) and the joints its networks predict
     LIMBS: ClassVar[tuple[tuple[tuple[str, str], tuple[str, ...]], ...]] = tuple(
