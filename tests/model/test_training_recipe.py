@@ -114,6 +114,20 @@ def test_a_lead_trains_each_window_on_the_pose_that_many_frames_later():
         assert err(offline[k:], gt[k:]) < 1e-3
 
 
+
+def test_a_model_file_with_a_bad_lead_is_refused_naming_the_key(tmp_path):
+    from wiimocapd.model.runtime import load_pose_model
+
+    m = train_model(synthetic_db(n_clips=2, frames=60), "ridge", lead_frames=2)
+    m.save(tmp_path / "ok.npz")
+    assert load_pose_model(tmp_path / "ok.npz").lead_frames == 2
+    for bad in (-1, 31, "6", True, 2.0, 10**9):
+        m.header["lead_frames"] = bad
+        m.save(tmp_path / "bad.npz")
+        with pytest.raises(ModelError, match="lead_frames"):
+            load_pose_model(tmp_path / "bad.npz")
+
+
 def test_a_clip_gets_the_same_sensors_in_any_set_and_order():
     both = build_from_bvh([A, B], profile="realistic", seed=3)
     alone = build_from_bvh([B], profile="realistic", seed=3)

@@ -243,9 +243,9 @@ class ZmqOutput:
         """Sent with the next status or pose (the beacon re-sends it every second)."""
         self._skeleton = wire.skeleton_message_of(skeleton)
 
-    def _publish(self, topic: str, body: Mapping[str, Any]) -> None:
+    def _publish(self, topic: str, body: Mapping[str, Any], kick: bool = True) -> None:
         assert self._pub is not None
-        self._pub.publish(topic, body, wait=self._wait)
+        self._pub.publish(topic, body, wait=self._wait, kick=kick)
 
     def _skeleton_if_due(self, t: float) -> None:
         sk = self._skeleton
@@ -258,8 +258,9 @@ class ZmqOutput:
 
     def send_pose(self, frame: PoseFrame) -> None:
         self._skeleton_if_due(frame.t)
-        for topic, body in frame_messages(frame):
-            self._publish(topic, body)
+        messages = frame_messages(frame)
+        for i, (topic, body) in enumerate(messages):  # one wake-up of the sender per tick
+            self._publish(topic, body, kick=i == len(messages) - 1)
 
     # -- figures -----------------------------------------------------------------------------
     @property

@@ -83,11 +83,14 @@ class PublisherThread:
     def guard_cuts(self) -> dict[str, int]:
         return self._pub.guard_cuts
 
-    def publish(self, topic: str, body: Mapping[str, Any], *, wait: bool = False) -> bool:
+    def publish(self, topic: str, body: Mapping[str, Any], *, wait: bool = False,
+                kick: bool = True) -> bool:
         """Encode (here; WireError for a bad body) and queue one message; False if refused.
 
         A full queue refuses the message, unless ``wait`` (replays, whose ticks have no
-        deadline): then the caller waits for room, and gets False only if the thread stops."""
+        deadline): then the caller waits for room, and gets False only if the thread stops.
+        ``kick=False`` queues it without waking the thread: a tick's messages wake it once, with
+        the last of them (each wake-up is a thread switch and a hand-over of the GIL)."""
         frames = wire.encode(topic, body)
         while len(self._out) >= self.queue_max and wait and not self._stop.is_set() and \
                 self.failed is None:
@@ -97,7 +100,8 @@ class PublisherThread:
             self.queue_refused += 1
             return False
         self._out.append(frames)
-        self._kick()
+        if kick:
+            self._kick()
         return True
 
     def wait_for_subscriber(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
