@@ -243,6 +243,9 @@ def main() -> int:
         recording.name.removesuffix(".hid") + ".gt.bvh")
     if not args.simulate and not recording.is_file():
         sys.exit(f"{recording}: no such recording")
+    from bench_model import host_speed_s  # the yardstick of tools/bench-model
+
+    speed_before = host_speed_s()
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     ctx = zmq.Context()
     readers = Readers(ctx, endpoint, args.subscribers - 1)
@@ -335,6 +338,9 @@ def main() -> int:
                                   f"p99 {stopped['jitter_p99_ms']:.3f} ms"),
         ("CPU (daemon)", f"{cpu_pct:.1f} % of one core (CPU time / wall, while streaming)"),
         ("CPU per core (host)", f"{cores} busy (all processes: the host's load meanwhile)"),
+        ("host speed", f"10 M pure-Python additions in {speed_before:.2f} s before, "
+                       f"{host_speed_s():.2f} s after (tools/bench-model's yardstick, to "
+                       f"compare runs; it does not see every slowdown of a shared VM)"),
         ("RSS (daemon)", f"start {s[0, 2]:.1f} MiB, max {s[:, 2].max():.1f} MiB, "
                          f"end {s[-1, 2]:.1f} MiB; JIT mapped: {', '.join(jit) or 'none'}"),
         (f"{len(rates)} active subscribers", f"{min(rates):.2f}..{max(rates):.2f} Hz, poses "

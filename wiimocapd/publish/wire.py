@@ -106,8 +106,24 @@ def _str(x: Any, what: str) -> str:
     return x
 
 
+def _float_array(x: Any, width: int) -> Any:
+    """``x`` as a finite float64 numpy array of shape (n, width), or None for anything else
+    (other types, shapes or non-finite values take the checked path and its error)."""
+    if type(x).__module__ != "numpy" or getattr(x, "ndim", 0) != 2 or x.shape[1] != width \
+            or x.dtype.kind != "f":
+        return None
+    import numpy as np  # only ever here for a numpy array: the lean client never gets one
+
+    a = x.astype(np.float64, copy=False)
+    return a if np.isfinite(a).all() else None
+
+
 def _rows(x: Any, width: int, what: str) -> list[list[float]]:
     """Turn an (n, width) array-like into a list of lists of finite plain floats."""
+    a = _float_array(x, width)
+    if a is not None:  # the live path: checked and converted in C, the same floats
+        rows: list[list[float]] = a.tolist()
+        return rows
     if hasattr(x, "tolist"):  # numpy: one C-level conversion instead of n*width float() calls
         x = x.tolist()
     if not isinstance(x, Sequence) or isinstance(x, str | bytes):
@@ -141,6 +157,15 @@ def _n_bools(x: Any, n: int, what: str) -> list[bool]:
 
 def _unit_quats(quat: Any) -> list[list[float]]:
     """Validate (n_joints, 4) ``[w, x, y, z]`` rows and renormalise them to unit length."""
+    a = _float_array(quat, 4)
+    if a is not None:  # the live path, vectorised: the same operations in the same order
+        import numpy as np
+
+        norm = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2]
+                       + a[:, 3] * a[:, 3])
+        if ((norm > 0.5) & (norm < 2.0)).all():
+            unit: list[list[float]] = (a / norm[:, None]).tolist()
+            return unit
     rows = _rows(quat, 4, "quat")
     for i, q in enumerate(rows):
         norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
