@@ -241,3 +241,23 @@ def test_decode_of_corrupted_valid_messages_raises_only_wire_error(
         wire.decode([frames[0], bytes(body[:cut])])
     except WireError:
         pass
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([np.float64, np.float32]))
+def test_numpy_rows_take_a_fast_path_with_the_same_floats(seed: int, dtype: type) -> None:
+    """Arrays are checked and converted in C; the floats are those of the per-value path."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(18, 4))
+    q = (q / np.linalg.norm(q, axis=1, keepdims=True) * rng.uniform(0.9, 1.1, (18, 1)))
+    q = q.astype(dtype)
+    a = rng.normal(size=(8, 3)).astype(dtype)
+    assert wire._unit_quats(q) == wire._unit_quats(q.tolist())
+    assert wire._rows(a, 3, "a") == wire._rows(a.tolist(), 3, "a")
+    bad = a.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(WireError, match=r"a\[2\]"):
+        wire._rows(bad, 3, "a")
+    q[3] *= 5.0
+    with pytest.raises(WireError, match=r"quat\[3\]"):
+        wire._unit_quats(q)
