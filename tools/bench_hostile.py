@@ -272,13 +272,20 @@ def lateness_ms(w: Watcher, t0: float, t1: float) -> float:
     return float((d - d.min()).max() * 1000)
 
 
-def probe_attack(name: str, workdir: Path, attack_s: float = 15.0) -> dict[str, Any]:
-    port = free_port()
-    endpoint = f"tcp://127.0.0.1:{port}"
-    d = Daemon(workdir, config_text([endpoint]), name)
+def watched(workdir: Path, name: str, endpoint: str | None = None,
+            model: Path | None = None) -> tuple[str, Daemon, Watcher]:
+    """A daemon publishing on ``endpoint`` (default: a free loopback port) and a watcher that
+    has received its first pose."""
+    endpoint = endpoint or f"tcp://127.0.0.1:{free_port()}"
+    d = Daemon(workdir, config_text([endpoint], model), name)
     d.wait_for("first_frame_published")
     w = Watcher(endpoint)
     w.wait_first()
+    return endpoint, d, w
+
+
+def probe_attack(name: str, workdir: Path, attack_s: float = 15.0) -> dict[str, Any]:
+    endpoint, d, w = watched(workdir, name)
     t_warm = time.monotonic()
     time.sleep(5.0)  # warm; also the control window: gaps without any attack
     rss0 = rss_mb(d.proc.pid)
@@ -334,10 +341,7 @@ def lag_model(path: Path) -> None:
 def serving(workdir: Path, endpoint: str, served: Path, name: str) -> tuple[Daemon, Watcher]:
     """A daemon serving a copy of the bundled model at ``served``, watched for 2 s."""
     shutil.copy(MODEL, served)
-    d = Daemon(workdir, config_text([endpoint], served), name)
-    d.wait_for("first_frame_published")
-    w = Watcher(endpoint)
-    w.wait_first()
+    _, d, w = watched(workdir, name, endpoint, served)
     time.sleep(2.0)
     return d, w
 
@@ -389,12 +393,7 @@ def most_within(times: np.ndarray, span_s: float) -> int:
 
 
 def probe_stop(workdir: Path) -> dict[str, Any]:
-    port = free_port()
-    endpoint = f"tcp://127.0.0.1:{port}"
-    d = Daemon(workdir, config_text([endpoint]), "stop")
-    d.wait_for("first_frame_published")
-    w = Watcher(endpoint)
-    w.wait_first()
+    endpoint, d, w = watched(workdir, "stop")
     time.sleep(3.0)
     t_stop = time.monotonic()
     d.proc.send_signal(signal.SIGSTOP)
@@ -518,12 +517,7 @@ def catches_sighup(pid: int) -> bool:
 
 
 def probe_soak(workdir: Path, minutes: float) -> dict[str, Any]:
-    port = free_port()
-    endpoint = f"tcp://127.0.0.1:{port}"
-    d = Daemon(workdir, config_text([endpoint]), "soak")
-    d.wait_for("first_frame_published")
-    w = Watcher(endpoint)
-    w.wait_first()
+    endpoint, d, w = watched(workdir, "soak")
     t0 = time.monotonic()
     samples: list[tuple[float, float]] = []
     while time.monotonic() - t0 < minutes * 60:

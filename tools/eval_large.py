@@ -33,6 +33,19 @@ ROWS = [
 KEYS = ["angle_err_deg", "rms_eq4_rad", "pos_err_cm", "jitter_ratio", "lag_ms"]
 
 
+def held_out_recordings(clips: list[Path], work: Path, seed: int) -> Path:
+    """The folder of the scored held-out clips' recordings (realistic profile, ``seed``) and
+    their ground truth in ``work``, synthesised the first time."""
+    test = work / f"test_{seed}"
+    if not test.exists():
+        tmp = work / f".test_{seed}.tmp"
+        subprocess.run([sys.executable, "-m", "wiimocapd", "synth", *map(str, clips), "--out",
+                        str(tmp), "--profile", "realistic", "--seed", str(seed)], check=True,
+                       stdout=subprocess.DEVNULL)
+        tmp.rename(test)
+    return test
+
+
 def group_of(name: str) -> str:
     """Which held-out question a clip asks: a new style, or a new take of a known style."""
     dataset, _content, style, _take = name.split("_")
@@ -64,13 +77,7 @@ def main() -> int:
     exe = [sys.executable, "-m", "wiimocapd"]
     log = work / "log.txt"
     timings: dict[str, float] = {}
-    test = work / f"test_{a.test_seed}"
-    if not test.exists():
-        tmp = work / f".test_{a.test_seed}.tmp"
-        subprocess.run([*exe, "synth", *map(str, sp["test_eval"]), "--out", str(tmp),
-                        "--profile", "realistic", "--seed", str(a.test_seed)], check=True,
-                       stdout=subprocess.DEVNULL)
-        tmp.rename(test)
+    test = held_out_recordings(sp["test_eval"], work, a.test_seed)
     gts = [str(test / f"{p.stem}.gt.bvh") for p in sp["test_eval"]]
     hids = [str(test / f"{p.stem}.hid") for p in sp["test_eval"]]
     tags = [t.strip() for t in a.models.split(",") if t.strip()]

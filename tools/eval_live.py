@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from eval_large import held_out_recordings  # noqa: E402  (the same held-out recordings)
 from wiimocapd.commands._common import progress_printer  # noqa: E402
 from wiimocapd.commands.evaluate import ScoredPair, prepare_pair  # noqa: E402
 from wiimocapd.model.metrics import summarise  # noqa: E402
@@ -52,13 +52,7 @@ def main() -> int:
     work = Path(a.work)
     work.mkdir(parents=True, exist_ok=True)
     sp = large_split_paths(a.mocap)
-    test = work / f"test_{a.test_seed}"
-    if not test.exists():
-        tmp = work / f".test_{a.test_seed}.tmp"
-        subprocess.run([sys.executable, "-m", "wiimocapd", "synth", *map(str, sp["test_eval"]),
-                        "--out", str(tmp), "--profile", "realistic", "--seed",
-                        str(a.test_seed)], check=True, stdout=subprocess.DEVNULL)
-        tmp.rename(test)
+    test = held_out_recordings(sp["test_eval"], work, a.test_seed)
     models = [Path(m) for m in a.model]
     db = None
     for lead in a.train_leads:
