@@ -114,6 +114,49 @@ def test_connections_beyond_max_subscribers_are_shut_down(ctx: zmq.Context) -> N
             s.close()
 
 
+def open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def test_a_subscriber_that_leaves_takes_its_descriptors_with_it(ctx: zmq.Context) -> None:
+    """The guard holds a duplicate of each connection: it must close it when libzmq's goes
+    (on the monitor event, or at its next check when the event is missed)."""
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        warm = raw_sub(ctx, endpoint, b"status")  # the context's own threads and descriptors
+        pump(pub, 0.2)
+        warm.close()
+        pump(pub, 0.3)
+        before = open_fds()
+        subs = [raw_sub(ctx, endpoint, b"status") for _ in range(5)]
+        pump(pub, 0.5)
+        assert pub.subscribers == 5
+        assert open_fds() >= before + 5 * 3, "each: the client's, libzmq's and the guard's"
+        for s in subs:
+            s.close()
+        deadline = time.monotonic() + 3.0
+        while (pub.subscribers or open_fds() > before) and time.monotonic() < deadline:
+            pump(pub, 0.05)
+        assert pub.subscribers == 0
+        assert open_fds() <= before
+
+        guard = pub._guard
+        assert guard is not None
+        late = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.3)
+        assert pub.subscribers == 1
+        (peer,) = guard._peers.values()
+        hear = guard._event
+        # as if the disconnect events were lost: only the check can notice
+        guard._event = lambda ev: None if ev["event"] != zmq.EVENT_ACCEPTED else hear(ev)
+        late.close()
+        deadline = time.monotonic() + 3.0
+        while (pub.subscribers or open_fds() > before) and time.monotonic() < deadline:
+            pump(pub, 0.05)
+        assert peer.sock is None and pub.subscribers == 0
+        assert open_fds() <= before
+
+
 def test_subscriptions_are_read_in_bounded_batches(ctx: zmq.Context) -> None:
     with ZmqPublisher(["inproc://batches"], context=ctx, xpub=True) as pub:
         sub = ctx.socket(zmq.SUB)

@@ -17,6 +17,11 @@ bounds none of it: every subscription goes into the socket's prefix trie (a 50 M
   - or, on request (:meth:`PeerGuard.evict_heaviest`, when the socket holds too many distinct
     subscriptions), the tcp peer that has sent the most.
 
+The guard keeps a duplicate of each tcp connection's descriptor, so a check is two system calls
+per peer (is libzmq's descriptor still that connection, and what has it received); when libzmq
+closes a connection the duplicate is closed on its event, or at the next check if the event is
+missed, so the connection's end is delayed by :data:`OLD_CHECK_S` at most.
+
 Unix-socket (``ipc://``) peers are counted against ``max_peers`` but cannot be measured; they
 are limited by the directory's permissions (group ``wiimocapd``). Cuts are logged
 (``subscriber_dropped``), one line per reason every :data:`LOG_EVERY_S` at most.
@@ -30,7 +35,7 @@ import struct
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import zmq
 from zmq.utils.monitor import parse_monitor_message
@@ -61,13 +66,25 @@ _EVENTS: Final = zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CLOSED
 
 @dataclass
 class _Peer:
-    """One accepted connection: its descriptor, who it is (to notice a reused number) and when."""
+    """One accepted connection: libzmq's descriptor, our duplicate of it (``sock``: measured and
+    cut without a ``dup`` per check), the socket's inode (``ino``: is ``fd`` still this
+    connection, or a reused number?) and when it came."""
 
     fd: int
-    peer: Any
+    sock: socket.socket | None
+    ino: int
     since: float
-    measurable: bool = True
     received: int = 0
+
+    @property
+    def measurable(self) -> bool:
+        return self.sock is not None
+
+    def close(self) -> None:
+        """Drop our duplicate (the connection closes once libzmq's descriptor is closed too)."""
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
 
 
 def bytes_received(sock: socket.socket) -> int | None:
@@ -84,6 +101,14 @@ def bytes_received(sock: socket.socket) -> int | None:
 def _peername(sock: socket.socket) -> Any:
     try:
         return sock.getpeername()
+    except OSError:
+        return None
+
+
+def _inode(fd: int) -> int | None:
+    """The inode of what ``fd`` refers to now (None: closed)."""
+    try:
+        return os.fstat(fd).st_ino
     except OSError:
         return None
 
@@ -141,45 +166,64 @@ class PeerGuard:
 
     # -- the guard thread ------------------------------------------------------------------------
     def _run(self) -> None:
+        monitor = self._monitor
+        poller = zmq.Poller()  # one for the thread's life (Socket.poll builds one per call)
+        poller.register(monitor, zmq.POLLIN)
         try:
             while not self._stop.is_set():
                 with self._lock:
                     now = self.clock()
                     young = any(now - p.since < YOUNG_S for p in self._peers.values())
                 wait = YOUNG_CHECK_S if young else OLD_CHECK_S
-                if self._monitor.poll(int(wait * 1000)):
-                    while self._monitor.poll(0):
-                        self._event(parse_monitor_message(self._monitor.recv_multipart()))
+                if poller.poll(int(wait * 1000)):
+                    while cast(int, monitor.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+                        self._event(parse_monitor_message(monitor.recv_multipart()))
                 self._check()
         except zmq.ZMQError:  # the context is going away
             pass
         finally:
             self._monitor.close(linger=0)
+            with self._lock:
+                peers, self._peers = list(self._peers.values()), {}
+            for p in peers:
+                p.close()
 
     def _event(self, ev: Any) -> None:
         event, fd = ev["event"], int(ev["value"])
         if event == zmq.EVENT_ACCEPTED:
+            self._drop(fd)  # a close we did not hear of: that number is a new connection now
             try:
                 sock = socket.socket(fileno=os.dup(fd))
             except OSError:
                 return
-            try:
-                with self._lock:
-                    full = len(self._peers) >= self.max_peers
-                    if not full:
-                        received = bytes_received(sock)
-                        self._peers[fd] = _Peer(fd, _peername(sock), self.clock(),
-                                                received is not None)
-                if full:
-                    self._cut(sock, "max_peers", f"more than {self.max_peers} connections")
-            finally:
-                sock.close()
-        elif event in (zmq.EVENT_DISCONNECTED, zmq.EVENT_CLOSED):
             with self._lock:
-                self._peers.pop(fd, None)
+                full = len(self._peers) >= self.max_peers
+            if full:
+                self._cut(sock, "max_peers", f"more than {self.max_peers} connections")
+                sock.close()
+                return
+            ino = _inode(sock.fileno())
+            if ino is None or bytes_received(sock) is None:  # not tcp: counted, not measured
+                sock.close()
+                peer = _Peer(fd, None, ino or 0, self.clock())
+            else:
+                peer = _Peer(fd, sock, ino, self.clock())
+            with self._lock:
+                self._peers[fd] = peer
+        elif event in (zmq.EVENT_DISCONNECTED, zmq.EVENT_CLOSED):
+            self._drop(fd)
+
+    def _drop(self, fd: int) -> None:
+        with self._lock:
+            peer = self._peers.pop(fd, None)
+        if peer is not None:
+            peer.close()
 
     def _check(self) -> None:
-        """Measure every tcp peer; cut the ones over budget (and the heaviest, if asked)."""
+        """Measure every tcp peer; cut the ones over budget (and the heaviest, if asked).
+
+        Each peer costs two system calls: ``fstat`` of libzmq's descriptor (still the same
+        connection?) and ``TCP_INFO`` on our duplicate."""
         now = self.clock()
         evict = self._evict.is_set()
         self._evict.clear()
@@ -187,47 +231,35 @@ class PeerGuard:
             peers = list(self._peers.values())
         heaviest: tuple[int, _Peer] | None = None
         for p in peers:
-            if not p.measurable:
+            sock = p.sock
+            if sock is None:
                 continue
-            try:
-                sock = socket.socket(fileno=os.dup(p.fd))
-            except OSError:
+            if _inode(p.fd) != p.ino:  # libzmq closed it (and the number may be reused)
                 self._forget(p)
                 continue
-            try:
-                if _peername(sock) != p.peer:  # closed, and the number reused
-                    self._forget(p)
-                    continue
-                received = bytes_received(sock)
-                if received is None:
-                    continue
-                p.received = received
-                allowed = self.budget_bytes + self.budget_rate * (now - p.since)
-                if received > allowed:
-                    self._forget(p)
-                    self._cut(sock, "budget", f"sent {received} bytes, more than a subscriber "
-                                              f"needs ({int(allowed)})")
-                elif heaviest is None or received > heaviest[0]:
-                    heaviest = (received, p)
-            finally:
-                sock.close()
+            received = bytes_received(sock)
+            if received is None:
+                continue
+            p.received = received
+            allowed = self.budget_bytes + self.budget_rate * (now - p.since)
+            if received > allowed:
+                self._cut(sock, "budget", f"sent {received} bytes, more than a subscriber "
+                                          f"needs ({int(allowed)})")
+                self._forget(p)
+            elif heaviest is None or received > heaviest[0]:
+                heaviest = (received, p)
         if evict and heaviest is not None:
-            try:
-                sock = socket.socket(fileno=os.dup(heaviest[1].fd))
-            except OSError:
-                return
-            try:
-                if _peername(sock) == heaviest[1].peer:
-                    self._forget(heaviest[1])
-                    self._cut(sock, "evicted", f"too many distinct subscriptions; this peer "
-                                               f"sent the most ({heaviest[0]} bytes)")
-            finally:
-                sock.close()
+            p = heaviest[1]
+            if p.sock is not None and _inode(p.fd) == p.ino:
+                self._cut(p.sock, "evicted", f"too many distinct subscriptions; this peer "
+                                             f"sent the most ({heaviest[0]} bytes)")
+                self._forget(p)
 
     def _forget(self, peer: _Peer) -> None:
         with self._lock:
             if self._peers.get(peer.fd) is peer:
                 del self._peers[peer.fd]
+        peer.close()
 
     def _cut(self, sock: socket.socket, reason: str, why: str) -> None:
         """Shut the connection down (libzmq then sees the peer go) and log, rate-limited."""
