@@ -258,6 +258,11 @@ def test_numpy_rows_take_a_fast_path_with_the_same_floats(seed: int, dtype: type
     bad[2, 1] = np.nan
     with pytest.raises(WireError, match=r"a\[2\]"):
         wire._rows(bad, 3, "a")
+    for nonfinite in (np.nan, np.inf):  # the fast path leaves these to its norm check
+        odd = q.copy()
+        odd[4, 2] = nonfinite
+        with pytest.raises(WireError, match=r"quat\[4\]"):
+            wire._unit_quats(odd)
     q[3] *= 5.0
     with pytest.raises(WireError, match=r"quat\[3\]"):
         wire._unit_quats(q)

@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import zmq
 
@@ -369,9 +369,12 @@ class ZmqPublisher:
         n = 0
         wait_ms = int(timeout_s * 1000)
         for _ in range(max_messages):
-            if not self._socket.poll(wait_ms, zmq.POLLIN):
-                break
-            wait_ms = 0
+            if wait_ms:
+                if not self._socket.poll(wait_ms, zmq.POLLIN):
+                    break
+                wait_ms = 0
+            elif not cast(int, self._socket.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+                break  # the same question as poll(0), without building a poller (every tick)
             msg = self._socket.recv(zmq.NOBLOCK)
             if msg[:1] == b"\x01":
                 n += 1

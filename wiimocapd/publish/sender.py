@@ -188,7 +188,8 @@ class PublisherThread:
                             fut.set_exception(err)
                 while self._out:
                     pub.send_frames(self._out.popleft())
-                    self._sent_some.set()
+                    if not self._sent_some.is_set():  # a waiting replay clears it
+                        self._sent_some.set()
                 if pub.xpub and pub.poll_subscriptions():
                     self._subscribed.set()
                 if self._stop.is_set() and not self._out:

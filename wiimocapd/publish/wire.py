@@ -74,6 +74,8 @@ class ControllerStatus:
 
 def _float(x: Any, what: str) -> float:
     """Return ``x`` as a finite plain float (numpy scalars included), else raise WireError."""
+    if type(x) is float and math.isfinite(x):  # the daemon's own values: no conversion
+        return x
     if isinstance(x, bool):
         raise WireError(f"{what}: expected a number, got bool")
     try:
@@ -87,6 +89,8 @@ def _float(x: Any, what: str) -> float:
 
 def _int(x: Any, what: str) -> int:
     """Return ``x`` as a plain int (numpy integers included), refusing bools and floats."""
+    if type(x) is int:
+        return x
     if isinstance(x, bool) or not hasattr(x, "__index__"):
         raise WireError(f"{what}: expected an int, got {type(x).__name__}")
     return int(x.__index__())
@@ -106,16 +110,19 @@ def _str(x: Any, what: str) -> str:
     return x
 
 
-def _float_array(x: Any, width: int) -> Any:
+def _float_array(x: Any, width: int, finite: bool = True) -> Any:
     """``x`` as a finite float64 numpy array of shape (n, width), or None for anything else
-    (other types, shapes or non-finite values take the checked path and its error)."""
+    (other types, shapes or non-finite values take the checked path and its error);
+    ``finite=False`` leaves the finiteness to the caller."""
     if type(x).__module__ != "numpy" or getattr(x, "ndim", 0) != 2 or x.shape[1] != width \
             or x.dtype.kind != "f":
         return None
     import numpy as np  # only ever here for a numpy array: the lean client never gets one
 
     a = x.astype(np.float64, copy=False)
-    return a if np.isfinite(a).all() else None
+    if not finite:
+        return a
+    return a if np.logical_and.reduce(np.isfinite(a), axis=None) else None
 
 
 def _rows(x: Any, width: int, what: str) -> list[list[float]]:
@@ -140,6 +147,8 @@ def _rows(x: Any, width: int, what: str) -> list[list[float]]:
 
 def _list(x: Any, what: str) -> list[Any]:
     """Turn an iterable (list, tuple, numpy array) into a list, refusing str/bytes/None."""
+    if type(x) is tuple or type(x) is list:
+        return list(x)
     if hasattr(x, "tolist"):
         x = x.tolist()
     if x is None or isinstance(x, str | bytes) or not isinstance(x, Iterable):
@@ -147,8 +156,21 @@ def _list(x: Any, what: str) -> list[Any]:
     return list(x)
 
 
+def _numpy_of(x: Any, kind: str, n: int) -> list[Any] | None:
+    """A 1-D numpy array of dtype kind ``kind`` and length ``n`` as a list (one C call: the
+    live path), None for anything else (the checked path)."""
+    if type(x).__module__ != "numpy" or getattr(x, "ndim", 0) != 1 or len(x) != n \
+            or x.dtype.kind != kind:
+        return None
+    out: list[Any] = x.tolist()
+    return out
+
+
 def _n_bools(x: Any, n: int, what: str) -> list[bool]:
     """Exactly ``n`` bools as a list."""
+    fast = _numpy_of(x, "b", n)
+    if fast is not None:
+        return fast
     xs = _list(x, what)
     if len(xs) != n:
         raise WireError(f"{what}: expected {n} values, got {len(xs)}")
@@ -157,13 +179,17 @@ def _n_bools(x: Any, n: int, what: str) -> list[bool]:
 
 def _unit_quats(quat: Any) -> list[list[float]]:
     """Validate (n_joints, 4) ``[w, x, y, z]`` rows and renormalise them to unit length."""
-    a = _float_array(quat, 4)
+    a = _float_array(quat, 4, finite=False)
     if a is not None:  # the live path, vectorised: the same operations in the same order
         import numpy as np
 
-        norm = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2]
-                       + a[:, 3] * a[:, 3])
-        if ((norm > 0.5) & (norm < 2.0)).all():
+        sq = a * a
+        n2 = sq[:, 0] + sq[:, 1]
+        n2 += sq[:, 2]
+        n2 += sq[:, 3]
+        norm = np.sqrt(n2)
+        # NaN or inf anywhere makes its norm fail this, and the checked path says which
+        if np.minimum.reduce(norm) > 0.5 and np.maximum.reduce(norm) < 2.0:
             unit: list[list[float]] = (a / norm[:, None]).tolist()
             return unit
     rows = _rows(quat, 4, "quat")
@@ -284,8 +310,10 @@ def sensors_message(
     accel = _rows(accel_g, 3, "accel_g")
     if len(accel) != N_SENSORS:
         raise WireError(f"accel_g: expected {N_SENSORS} rows, got {len(accel)}")
-    ticks_l = _list(ticks_since_fresh, "ticks_since_fresh")
-    ticks = [_int(k, f"ticks_since_fresh[{i}]") for i, k in enumerate(ticks_l)]
+    ticks = _numpy_of(ticks_since_fresh, "i", N_SENSORS)
+    if ticks is None:
+        ticks_l = _list(ticks_since_fresh, "ticks_since_fresh")
+        ticks = [_int(k, f"ticks_since_fresh[{i}]") for i, k in enumerate(ticks_l)]
     if len(ticks) != N_SENSORS or min(ticks) < 0:
         raise WireError(f"ticks_since_fresh: expected {N_SENSORS} ints >= 0, got {ticks}")
     return {
