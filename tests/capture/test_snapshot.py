@@ -95,3 +95,43 @@ def test_nunchuk_garbage_within_range_caught_as_spike():
 def test_kinds_follow_names_not_positions():
     buf = SnapshotBuffer(("thigh_r", "shin_r"))
     assert buf.kinds == ("nunchuk", "remote")
+
+
+def test_every_sample_is_filtered_as_the_spike_filter_says() -> None:
+    """``add`` inlines the filter's normal case: on streams of normal samples, steps, lone
+    spikes, garbage and NaN, the frames must be those of ``SpikeFilter.feed`` itself."""
+    from wiimocapd.capture.snapshot import SpikeFilter, SpikeStats, _SensorState
+
+    rng = np.random.default_rng(7)
+    buf = SnapshotBuffer()
+    n = buf.n_sensors
+    ref = [_SensorState(range_g=st.range_g, jump_g=st.jump_g) for st in buf._states]
+    stats = SpikeStats(np.zeros(n, np.int64), np.zeros(n, np.int64))
+    sums = np.zeros((n, 3))
+    counts = np.zeros(n, np.int64)
+    held = np.zeros((n, 3))
+    for tick in range(400):
+        for _ in range(rng.integers(0, 14)):
+            i = int(rng.integers(n))
+            v = rng.normal(0.0, 0.3, 3) + np.array([0.0, 1.0, 0.0])
+            kind = rng.random()
+            if kind < 0.05:
+                v = v + rng.choice([-1, 1]) * 4.0 * ref[i].jump_g * np.eye(3)[rng.integers(3)]
+            elif kind < 0.08:
+                v[rng.integers(3)] = np.nan
+            elif kind < 0.12:
+                v = v + 0.9 * ref[i].jump_g * rng.choice([-1, 1], 3)
+            buf.add(i, tick / 60, v)
+            for s in SpikeFilter.feed(ref[i], tuple(float(c) for c in v), stats, i):
+                sums[i] += s
+                counts[i] += 1
+        frame = buf.take((tick + 1) / 60)
+        got = counts > 0
+        held[got] = sums[got] / counts[got, None]
+        np.testing.assert_array_equal(frame.n_samples, counts)
+        np.testing.assert_allclose(frame.accel_g, held, rtol=0, atol=1e-12)
+        sums[:] = 0.0
+        counts[:] = 0
+    np.testing.assert_array_equal(buf.spikes.out_of_range, stats.out_of_range)
+    np.testing.assert_array_equal(buf.spikes.isolated, stats.isolated)
+    assert stats.isolated.sum() > 0 and stats.out_of_range.sum() > 0

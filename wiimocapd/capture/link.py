@@ -185,8 +185,11 @@ class ControllerLink:
         """Run the session's timers (retries, status requests, watchdog)."""
         if self.session is None:
             return
-        self._dispatch(self.session.poll(t), t)
-        self._apply_indication()
+        events = self.session.poll(t)
+        if events:
+            self._dispatch(events, t)
+        if self.wanted_indication != self._shown_indication:
+            self._apply_indication()
         self.flush()
 
     def indicate(self, leds: int | None, rumble: bool) -> None:

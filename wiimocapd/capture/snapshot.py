@@ -213,11 +213,25 @@ class SnapshotBuffer:
     def add(self, sensor: int, t: float, accel_g: tuple[float, float, float] | NDArray[np.float64]
             ) -> None:
         """Add one calibrated sample of ``sensor`` that arrived at ``t`` (seconds)."""
-        v = (float(accel_g[0]), float(accel_g[1]), float(accel_g[2]))
+        x, y, z = float(accel_g[0]), float(accel_g[1]), float(accel_g[2])
         with self._lock:
             st = self._states[sensor]
             st.connected = True
-            for s in SpikeFilter.feed(st, v, self.spikes, sensor):
+            r, last = st.range_g, st.last_good
+            if st.pending is None and last is not None and abs(x) <= r and abs(y) <= r \
+                    and abs(z) <= r and abs(x - last[0]) <= st.jump_g \
+                    and abs(y - last[1]) <= st.jump_g and abs(z - last[2]) <= st.jump_g:
+                # SpikeFilter.feed's normal case (in range, no jump, nothing pending), inline:
+                # this runs for every sample
+                st.last_good = (x, y, z)
+                st.sx += x
+                st.sy += y
+                st.sz += z
+                st.acc_n += 1
+                if self._newest_t is None or t > self._newest_t:
+                    self._newest_t = t
+                return
+            for s in SpikeFilter.feed(st, (x, y, z), self.spikes, sensor):
                 st.accumulate(s)
                 if self._newest_t is None or t > self._newest_t:
                     self._newest_t = t
@@ -238,30 +252,28 @@ class SnapshotBuffer:
 
     def take(self, t: float) -> SensorFrame:
         """Snapshot all sensors at tick time ``t`` and start the next period."""
-        n = len(self._states)
-        accel = np.empty((n, 3))
-        fresh = np.zeros(n, bool)
-        since = np.empty(n, np.int64)
-        conn = np.empty(n, bool)
-        counts = np.zeros(n, np.int64)
-        buttons = np.zeros(n, np.int64)
-        with self._lock:
-            for i, st in enumerate(self._states):
-                if st.acc_n:
-                    n_i = st.acc_n
+        accel, fresh, since, conn, counts, buttons = [], [], [], [], [], []
+        with self._lock:  # plain lists, one array each at the end: this runs every tick
+            for st in self._states:
+                n_i = st.acc_n
+                if n_i:
                     st.held = (st.sx / n_i, st.sy / n_i, st.sz / n_i)
-                    counts[i] = n_i
                     st.sx = st.sy = st.sz = 0.0
                     st.acc_n = 0
                     st.ticks_since_fresh = 0
-                    fresh[i] = True
                 else:
                     st.ticks_since_fresh = min(st.ticks_since_fresh + 1, 1 << 30)
-                accel[i] = st.held
-                since[i] = st.ticks_since_fresh
-                conn[i] = st.connected
-                buttons[i] = st.buttons
+                accel.append(st.held)
+                fresh.append(n_i > 0)
+                counts.append(n_i)
+                since.append(st.ticks_since_fresh)
+                conn.append(st.connected)
+                buttons.append(st.buttons)
             self.n_ticks += 1
             newest, self._newest_t = self._newest_t, None
-        return SensorFrame(t=t, accel_g=accel, fresh=fresh, ticks_since_fresh=since,
-                           connected=conn, n_samples=counts, t_newest=newest, buttons=buttons)
+        return SensorFrame(t=t, accel_g=np.array(accel, dtype=np.float64).reshape(-1, 3),
+                           fresh=np.array(fresh, dtype=bool),
+                           ticks_since_fresh=np.array(since, dtype=np.int64),
+                           connected=np.array(conn, dtype=bool),
+                           n_samples=np.array(counts, dtype=np.int64), t_newest=newest,
+                           buttons=np.array(buttons, dtype=np.int64))

@@ -91,9 +91,13 @@ def _replay_frames(recording: Recording, config: Config, fast: bool, loop: bool,
                 log.info("replay_pass_started", t=round(offset, 6),
                          start_monotonic_s=round(pace.start, 6))
             last = frame
+            # one copy of the frame at most (a replace costs more than the rest of this loop)
+            t = frame.t + offset
             if pace is not None and pace.start is not None and frame.t_newest is not None:
-                frame = dataclasses.replace(frame, t_newest=pace.start + frame.t_newest)
-            yield frame if offset == 0.0 else dataclasses.replace(frame, t=frame.t + offset)
+                frame = dataclasses.replace(frame, t=t, t_newest=pace.start + frame.t_newest)
+            elif offset != 0.0:
+                frame = dataclasses.replace(frame, t=t)
+            yield frame
         if not loop:
             return
         if last is None:

@@ -145,14 +145,25 @@ class EventTable(Sequence[RecordedEvent]):
 
     __hash__ = None  # type: ignore[assignment]
 
-    def of_device(self, device: int) -> Iterator[RecordedEvent]:
-        """Events of one device, in order (an index per device, built on first use)."""
+    def _indices(self, device: int) -> array[int]:
+        """Positions of one device's events (an index per device, built on first use)."""
         if self._by_device is None:
             by: dict[int, array[int]] = {}
             for i, d in enumerate(self._device):
                 by.setdefault(d, array("L")).append(i)
             self._by_device = by
-        return (self._event(i) for i in self._by_device.get(device, array("L")))
+        return self._by_device.get(device, array("L"))
+
+    def of_device(self, device: int) -> Iterator[RecordedEvent]:
+        """Events of one device, in order."""
+        return (self._event(i) for i in self._indices(device))
+
+    def times_and_data(self, device: int) -> Iterator[tuple[float, bytes]]:
+        """``(t, data)`` of one device's events, in order: what a replay reads, without an
+        event object per report."""
+        t, end, data = self._t, self._end, self._data
+        for i in self._indices(device):
+            yield t[i], bytes(data[end[i - 1] if i else 0:end[i]])
 
     def times(self) -> array[float]:
         """Every event's time, in file order (a view on the packed column: do not modify)."""
@@ -175,6 +186,12 @@ class Recording:
                 return dev
         raise KeyError(index)
 
+    def reports_of(self, index: int) -> Iterator[tuple[float, bytes]]:
+        """``(t, data)`` of one device's events, in file (= time) order."""
+        if isinstance(self.events, EventTable):
+            return self.events.times_and_data(index)
+        return ((e.t, e.data) for e in self.events if e.device == index)
+
     def events_of(self, index: int) -> Iterator[RecordedEvent]:
         """Events of one device, in file (= time) order."""
         if isinstance(self.events, EventTable):
@@ -188,9 +205,9 @@ class Recording:
         if not self.events:
             raise RecordingError("no input reports (E: lines) to replay", self.path,
                                  max(0, self.devices[-1].line if self.devices else 0))
-        first = last = self.events[0].t
-        for e in self.events:
-            first, last = min(first, e.t), max(last, e.t)
+        times = self.events.times() if isinstance(self.events, EventTable) else \
+            [e.t for e in self.events]
+        first, last = min(times), max(times)
         if last <= first:
             raise RecordingError(f"every report is at the same time ({first:.6f} s): no time "
                                  f"span to replay", self.path, self.events[0].line)

@@ -54,8 +54,10 @@ class ReplayTransport:
 
     def _take(self, t: float) -> TimedReport:
         """Consume the peeked report, stamped with ``t``."""
-        assert self._next is not None
-        report = TimedReport(t, bytes(self._next.data))
+        report = self._next
+        assert report is not None
+        if t != report.t or type(report.data) is not bytes:
+            report = TimedReport(t, bytes(report.data))
         self._next = None
         self.n_read += 1
         return report
@@ -106,6 +108,6 @@ def replay_transports(
     origin = clock.now() if clock is not None else 0.0
     transports = []
     for dev in recording.devices:
-        events = (TimedReport(e.t, e.data) for e in recording.events_of(dev.index))
+        events = (TimedReport(t, data) for t, data in recording.reports_of(dev.index))
         transports.append(ReplayTransport(events, dev.info, clock, t0_offset, origin=origin))
     return transports

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Final
 
 __all__ = ["ExtensionKind", "NunchukState", "decode_nunchuk", "identify_extension"]
 
@@ -84,6 +85,9 @@ class NunchukState:
     z: bool
 
 
+_BLANK_DATA: Final = bytes([BLANK_BYTE]) * NUNCHUK_DATA_SIZE
+
+
 def decode_nunchuk(ext6: bytes) -> NunchukState | None:
     """Decode the first 6 extension bytes (normal mode); None for an all-0xFF "no data" block.
 
@@ -94,7 +98,7 @@ def decode_nunchuk(ext6: bytes) -> NunchukState | None:
     if len(e) < NUNCHUK_DATA_SIZE:
         raise ValueError(f"Nunchuk data is {NUNCHUK_DATA_SIZE} bytes, got {len(e)}")
     e = e[:NUNCHUK_DATA_SIZE]
-    if all(b == BLANK_BYTE for b in e):
+    if e == _BLANK_DATA:
         return None  # kernel ignores all-0xFF extension blocks [K handler_ext]
     b5 = e[5]
     accel = (

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import TypeAlias
+from typing import Final, TypeAlias
 
 from wiimocapd.errors import (
     ReportError,
@@ -288,8 +288,22 @@ EXTENSION_REPORT_TYPES = (CoreExtReport, CoreAccelExtReport, CoreIrExtReport, Co
                           ExtReport)
 
 
+#: Every ``Buttons`` value by its word (made on first sight; at most 2**11 masked words): an
+#: IntFlag call costs more than the rest of a report's decoding.
+_BUTTONS: dict[int, Buttons] = {}
+_REPORT_IDS: Final = {int(r): r for r in ReportId}
+
+
+def buttons_of(word: int) -> Buttons:
+    """The ``Buttons`` of a masked ``BB BB`` word (one object per word)."""
+    b = _BUTTONS.get(word)
+    if b is None:
+        b = _BUTTONS[word] = Buttons(word)
+    return b
+
+
 def _buttons(p: bytes) -> Buttons:
-    return Buttons(((p[0] << 8) | p[1]) & BUTTON_MASK)
+    return buttons_of(((p[0] << 8) | p[1]) & BUTTON_MASK)
 
 
 def decode_accel(p: bytes) -> Vec3i:
@@ -349,7 +363,7 @@ def parse_input(data: bytes) -> InputReport:
     if rid == ReportId.READ_DATA:
         return _parse_read_data(p)
     p = _check_length(rid, p)
-    report_id = ReportId(rid)
+    report_id = _REPORT_IDS[rid]
     if rid == ReportId.STATUS:
         flags = p[2]
         return StatusReport(

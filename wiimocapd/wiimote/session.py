@@ -18,7 +18,7 @@ extension init is retried with back-off, and again on a later status report.
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
+from typing import Any, Final
 
 from wiimocapd.controller import (
     AccelSample,
@@ -48,13 +48,16 @@ from wiimocapd.wiimote.extension import (
 from wiimocapd.wiimote.identity import NAME_RVL_CNT_01, PRODUCT_RVL_CNT_01, is_wii_remote
 from wiimocapd.wiimote.reports import (
     ACCEL_REPORT_TYPES,
+    BUTTON_MASK,
     EXTENSION_REPORT_TYPES,
+    INPUT_PAYLOAD_LEN,
     AckReport,
     Buttons,
     InputReport,
     ReadDataReport,
     ReportId,
     StatusReport,
+    buttons_of,
     parse_input,
 )
 from wiimocapd.wiimote.session_bringup import BringUp
@@ -113,9 +116,17 @@ __all__ = [
 # Dolphin error codes for 0x21 (low nibble) and 0x22 [DK]
 # ---------------------------------------------------------------------------------------------
 
+#: The streaming modes decoded inline (:meth:`WiimoteSession._on_streamed`): id -> payload length.
+_STREAMED_PAYLOAD: Final = {int(r): INPUT_PAYLOAD_LEN[r]
+                            for r in (ReportId.CORE_ACCEL, ReportId.CORE_ACCEL_EXT16)}
+
 
 class WiimoteSession(BringUp):
     """Per-controller protocol state machine; pure, deterministic, driven by the caller's clock."""
+
+    #: Decode reports in the mode we set without building report objects (~100 of them a
+    #: second per remote); False takes the general path for every report (tests compare them).
+    inline_streamed: bool = True
 
     def __init__(
         self,
@@ -209,8 +220,15 @@ class WiimoteSession(BringUp):
         if not data:
             self.stats.unusable["short"] += 1
             return events
-        self.stats.reports_by_id[data[0]] += 1
+        rid = data[0]
+        self.stats.reports_by_id[rid] += 1
         self._note_arrival(t, events)
+        if rid == self.mode and rid in _STREAMED_PAYLOAD and len(data) > _STREAMED_PAYLOAD[rid] \
+                and self.inline_streamed:
+            self._on_streamed(rid, data, t, events)
+            if self._queue:
+                self._pump(t)
+            return events
         try:
             report = parse_input(data)
         except ShortReportError:
@@ -228,10 +246,15 @@ class WiimoteSession(BringUp):
         """Run timers at ``t``: reply timeouts and retries, delayed re-reads, extension retries,
         status, the silent-stream guard and the watchdog."""
         events: list[SessionEvent] = []
-        self._poll_status_reply(t, events)
-        self._poll_inflight(t, events)
-        self._poll_extension_retry(t)
-        self._pump(t)
+        # each timer is looked at only when armed (this runs before and after every report)
+        if self._status_sent_at is not None:
+            self._poll_status_reply(t, events)
+        if self._inflight is not None:
+            self._poll_inflight(t, events)
+        if self._ext_retry_at is not None:
+            self._poll_extension_retry(t)
+        if self._queue:
+            self._pump(t)
         if self._streamed:
             self._poll_silence(t, events)
             self._poll_watchdog(t, events)  # also while an extension init runs
@@ -391,6 +414,28 @@ class WiimoteSession(BringUp):
                 self.nunchuk = state
                 cal = self.nunchuk_calibration
                 events.append(AccelSample(t, "nunchuk", state.accel, cal.to_g(state.accel)))
+
+    def _on_streamed(self, rid: int, data: bytes, t: float, events: list[SessionEvent]) -> None:
+        """:meth:`_on_data` of a report in the mode we set, 0x31 or 0x35 (all but a few reports
+        a second), decoded from the bytes without a report object: the same events and state
+        (a test feeds both paths the same streams). [K wiimod_accel_in_accel, handler_ext]"""
+        self._last_data_t = t
+        word = ((data[1] << 8) | data[2]) & BUTTON_MASK
+        if word != self.buttons:
+            self._set_buttons(buttons_of(word), t, events)
+        cal = self.calibration
+        if cal is not None:
+            raw = ((data[3] << 2) | ((data[1] >> 5) & 0x03),
+                   (data[4] << 2) | ((data[2] >> 4) & 0x02),
+                   (data[5] << 2) | ((data[2] >> 5) & 0x02))
+            events.append(AccelSample(t, "remote", raw, cal.to_g(raw)))
+        if rid == ReportId.CORE_ACCEL_EXT16 and self.extension is ExtensionKind.NUNCHUK:
+            ncal = self.nunchuk_calibration
+            if ncal is not None:
+                state = decode_nunchuk(data[6:6 + NUNCHUK_DATA_SIZE])
+                if state is not None:
+                    self.nunchuk = state
+                    events.append(AccelSample(t, "nunchuk", state.accel, ncal.to_g(state.accel)))
 
     def _on_status(self, report: StatusReport, t: float, events: list[SessionEvent]) -> None:
         self.battery = BatteryStatus(report.battery, report.battery_fraction, report.battery_low)
