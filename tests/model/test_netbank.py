@@ -59,6 +59,8 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     want_z = bank(Xz)
     for i in range(len(Xz)):
         np.testing.assert_allclose(bank.one(Xz[i]), want_z[i], atol=1e-5)
+        # the live path is the batch path's arithmetic on one row, not an approximation of it
+        np.testing.assert_array_equal(bank.one(Xz[i]), bank(Xz[i:i + 1])[0])
     # one hidden layer: the whole-row stack has no batched layer at all
     Ws, bs = _net(rng, [n_in, 8, n_out])
     Wl, bl = _net(rng, [4, 8, 2])

@@ -98,16 +98,24 @@ def _decode_pose(vector: NDArray[np.float64], reference: NDArray[np.float64]
     calls (row sums as products with a ones vector)."""
     q = vector.reshape(-1, 4)
     n = np.sqrt(np.square(q) @ _ONES4)
-    if n.min() > 1e-9:
+    if np.minimum.reduce(n) > 1e-9:  # the ufunc itself: ndarray.min() adds a Python layer
         q = q / n[:, None]
     else:
         ok = (n > 1e-9)[:, None]
         q = np.where(ok, q / np.where(ok, n[:, None], 1.0), reference)
-    q[0] = strip_heading_y(q[:1])[0]
+    q[0] = _strip_heading_y_row(*q[0].tolist())
     d = (q * reference) @ _ONES4
-    if d.min() < 0:
+    if np.minimum.reduce(d) < 0:
         q[d < 0] *= -1.0
     return q
+
+
+def _strip_heading_y_row(w: float, x: float, y: float, z: float
+                         ) -> tuple[float, float, float, float]:
+    """:func:`strip_heading_y` of one quaternion, in Python floats."""
+    n = math.sqrt(w * w + y * y)
+    aw, ay = (w / n, -y / n) if n > 1e-12 else (1.0, 0.0)
+    return (aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x)
 
 
 def strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -115,10 +123,7 @@ def strip_heading_y(q: NDArray[np.float64]) -> NDArray[np.float64]:
     h = (w, 0, y, 0)/|.|, return h* ⊗ q, whose y component is exactly 0. One frame is done in
     Python floats (same IEEE operations as the vectorised path, so identical results)."""
     if len(q) == 1:
-        w, x, y, z = q[0].tolist()
-        n = math.sqrt(w * w + y * y)
-        aw, ay = (w / n, -y / n) if n > 1e-12 else (1.0, 0.0)
-        return np.array([[aw * w - ay * y, aw * x + ay * z, 0.0, aw * z - ay * x]])
+        return np.array([_strip_heading_y_row(*q[0].tolist())])
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     norm = np.sqrt(w * w + y * y)
     ok = norm > 1e-12

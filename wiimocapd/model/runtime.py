@@ -349,15 +349,16 @@ class StreamingEstimator:
         av = np.asarray(available, dtype=bool)
         if av.shape != (m.n_sensors,):
             raise ValueError(f"available: expected shape ({m.n_sensors},), got {av.shape}")
+        # ufunc reductions, not ndarray.all()/any(): those add a Python layer (~2 µs each)
         fin = np.isfinite(a)
-        if not fin.all():
+        if not np.logical_and.reduce(fin, axis=None):
             av = av & fin.all(axis=1)
             a = np.nan_to_num(a)
         au = av[m._used_idx]
         z = a.reshape(-1)[m._cols]
         z -= m.x_mean
         z /= m.x_std
-        all_av = bool(au.all())
+        all_av = bool(np.logical_and.reduce(au))
         if not all_av:
             z[~au[self._rep3]] = 0.0
         L = self._lag_max + 1
@@ -370,7 +371,7 @@ class StreamingEstimator:
         W = self._ring[self._window_rows[self._pos]]
         if self._pool is not None:
             W = self._pool @ W
-        if au.any():
+        if np.logical_or.reduce(au):
             v, c = m._method.predict_one(W, au)
         else:
             v, c = m.prior.copy(), -1

@@ -182,7 +182,10 @@ class LimbNet(PoseMethod):
 
     def predict_one(self, W: NDArray[np.float64], avail: NDArray[np.bool_]
                     ) -> tuple[NDArray[np.float64], int]:
-        return self._bank.one(self._input_row(W[None], avail[None])[0]), -1
+        x = np.empty(W.size + len(avail), dtype=np.float32)  # _input_row of one window
+        x[:W.size] = W.reshape(-1)
+        x[W.size:] = avail
+        return self._bank.one(x), -1
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
