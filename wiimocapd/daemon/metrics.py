@@ -20,7 +20,7 @@ class Histogram:
     PER_DECADE: int = 100
 
     def __init__(self) -> None:
-        self.counts = np.zeros(self.DECADES * self.PER_DECADE, dtype=np.int64)
+        self.counts = [0] * (self.DECADES * self.PER_DECADE)  # a list: add() runs 3 times a tick
         self.n = 0
         self.max = 0.0
 
@@ -37,7 +37,7 @@ class Histogram:
         if self.n == 0:
             return None
         rank = max(1, math.ceil(q / 100.0 * self.n))
-        i = int(np.searchsorted(np.cumsum(self.counts), rank))
+        i = int(np.searchsorted(np.cumsum(np.asarray(self.counts, dtype=np.int64)), rank))
         return self.LO_S * 10.0 ** ((i + 0.5) / self.PER_DECADE)
 
 

@@ -66,6 +66,7 @@ class MountingService:
 
     def __init__(self, config: Config, context: MountingContext) -> None:
         self.context = context
+        self._slots_of: tuple[tuple[Any, ...] | None, list[SlotInfo]] = (None, [])
         self.live = context.live
         self.enabled = config.mounting.enabled
         store = CalibrationStore(state_dir(config)) if self.live and self.enabled else None
@@ -81,8 +82,11 @@ class MountingService:
                      calibrated=sorted(self.stage.calibrations))
 
     def slots(self) -> list[SlotInfo]:
-        return slots_of_sensors(self.context.kinds, self.context.slots,
-                                self.context.controllers())
+        controllers = tuple(self.context.controllers())
+        if controllers != self._slots_of[0]:  # the same controllers: the same slots (per tick)
+            self._slots_of = (controllers, slots_of_sensors(self.context.kinds,
+                                                            self.context.slots, controllers))
+        return list(self._slots_of[1])
 
     def process(self, frame: SensorFrame) -> SensorFrame:
         if not self.enabled:
