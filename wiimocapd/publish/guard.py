@@ -20,7 +20,7 @@ bounds none of it: every subscription goes into the socket's prefix trie (a 50 M
 The guard keeps a duplicate of each tcp connection's descriptor, so a check is two system calls
 per peer (is libzmq's descriptor still that connection, and what has it received); when libzmq
 closes a connection the duplicate is closed on its event, or at the next check if the event is
-missed, so the connection's end is delayed by :data:`OLD_CHECK_S` at most.
+missed, so the connection's end is delayed by about :data:`OLD_CHECK_S` at most.
 
 Unix-socket (``ipc://``) peers are counted against ``max_peers`` but cannot be measured; they
 are limited by the directory's permissions (group ``wiimocapd``). Cuts are logged
@@ -62,6 +62,20 @@ _TCPI_BYTES_RECEIVED_OFFSET: Final = 128  # struct tcp_info (Linux >= 4.1)
 _TCP_INFO_LEN: Final = 232
 
 _EVENTS: Final = zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CLOSED
+_PR_SET_TIMERSLACK: Final = 29
+
+
+def _set_timer_slack(seconds: float) -> None:
+    """Let the kernel fire this thread's timers up to ``seconds`` late, so that its wake-ups can
+    share one with another timer's (on a VM, each wake of an idle CPU costs ~0.1 ms of CPU
+    time). Linux only; elsewhere nothing."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, max(1, int(seconds * 1e9)), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 @dataclass
@@ -169,12 +183,16 @@ class PeerGuard:
         monitor = self._monitor
         poller = zmq.Poller()  # one for the thread's life (Socket.poll builds one per call)
         poller.register(monitor, zmq.POLLIN)
+        slack = None
         try:
             while not self._stop.is_set():
                 with self._lock:
                     now = self.clock()
                     young = any(now - p.since < YOUNG_S for p in self._peers.values())
                 wait = YOUNG_CHECK_S if young else OLD_CHECK_S
+                if wait != slack:  # checks every `wait` to 1.25 `wait`
+                    _set_timer_slack(wait / 4)
+                    slack = wait
                 if poller.poll(int(wait * 1000)):
                     while cast(int, monitor.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
                         self._event(parse_monitor_message(monitor.recv_multipart()))
