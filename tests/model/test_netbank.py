@@ -27,6 +27,22 @@ def _forward(Ws, bs, X):
     return h @ Ws[-1] + bs[-1]
 
 
+def _general_layout(bank, X):
+    """``NetBank.__call__`` as it runs for a batch of several rows, transposes and all."""
+    n, last = len(X), []
+    for src, U, W0, b0, Wh, bh in bank.stacks:
+        if src is None:
+            h = np.maximum(X @ W0 + b0, 0.0).reshape(n, U, -1).transpose(1, 0, 2)
+        else:
+            h = np.maximum(np.matmul(X.take(src, axis=1).reshape(n, U, -1).transpose(1, 0, 2),
+                                     W0) + b0, 0.0)
+        for Wm, b in zip(Wh, bh):
+            h = np.maximum(np.matmul(h, Wm) + b, 0.0)
+        last.append(h.transpose(1, 0, 2).reshape(n, -1))
+    out = (np.concatenate(last, axis=1) @ bank.Wo).astype(np.float64)
+    return out + bank.bo
+
+
 def test_bank_equals_the_sum_of_its_networks_in_stacks():
     rng = np.random.default_rng(0)
     n_in, n_out = 20, 12
@@ -59,8 +75,8 @@ def test_bank_equals_the_sum_of_its_networks_in_stacks():
     want_z = bank(Xz)
     for i in range(len(Xz)):
         np.testing.assert_allclose(bank.one(Xz[i]), want_z[i], atol=1e-5)
-        # the live path is the batch path's arithmetic on one row, not an approximation of it
-        np.testing.assert_array_equal(bank.one(Xz[i]), bank(Xz[i:i + 1])[0])
+        # one row skips the transposes (same memory): the same floats as the general layout
+        np.testing.assert_array_equal(bank.one(Xz[i]), _general_layout(bank, Xz[i:i + 1])[0])
     # one hidden layer: the whole-row stack has no batched layer at all
     Ws, bs = _net(rng, [n_in, 8, n_out])
     Wl, bl = _net(rng, [4, 8, 2])

@@ -215,50 +215,32 @@ class NetBank:
         self.Wo, self.bo = Wo.astype(f32), bo
 
     def one(self, x: NDArray[Any]) -> NDArray[np.float64]:
-        """One input row (n_in,) -> the output (n_out,), the live step: the batch path's
-        matmuls on a one-row batch, without its transposes (with one row, (1, U, H) and
-        (U, 1, H) are the same memory): ~16 numpy calls (~0.1 ms for the default model,
-        docs/model.md). Each numpy call costs a microsecond or more, so they are counted."""
-        X = np.asarray(x, dtype=np.float32)[None]
-        last = []
-        for src, U, W0, b0, Wh, bh in self.stacks:
-            if src is None:
-                h = X @ W0
-                h += b0
-                np.maximum(h, 0.0, out=h)
-                h = h.reshape(U, 1, -1)
-            else:
-                h = np.matmul(X.take(src, axis=1).reshape(U, 1, -1), W0)
-                h += b0
-                np.maximum(h, 0.0, out=h)
-            for Wm, b in zip(Wh, bh):
-                h = np.matmul(h, Wm)
-                h += b
-                np.maximum(h, 0.0, out=h)
-            last.append(h.reshape(1, -1))
-        h = last[0] if len(last) == 1 else np.concatenate(last, axis=1)
-        out = (h @ self.Wo).astype(np.float64)
-        out += self.bo
-        return out[0]
+        """One input row (n_in,) -> the output (n_out,), the live step: the batch path on a
+        one-row batch, ~16 numpy calls (~0.1 ms for the default model, docs/model.md)."""
+        return self(np.asarray(x, dtype=np.float32)[None])[0]
 
     def __call__(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
         n = len(X)
+        # with one row, (1, U, H) and (U, 1, H) are the same memory: reshape, no transposes
+        # (each numpy call costs a microsecond or more on the live path)
         last = []
         for src, U, W0, b0, Wh, bh in self.stacks:
             if src is None:
                 h = X @ W0
                 h += b0
                 np.maximum(h, 0.0, out=h)
-                h = h.reshape(n, U, -1).transpose(1, 0, 2)
+                h = h.reshape(U, 1, -1) if n == 1 else h.reshape(n, U, -1).transpose(1, 0, 2)
             else:
-                h = np.matmul(X.take(src, axis=1).reshape(n, U, -1).transpose(1, 0, 2), W0)
+                Xs = X.take(src, axis=1)
+                Xs = Xs.reshape(U, 1, -1) if n == 1 else Xs.reshape(n, U, -1).transpose(1, 0, 2)
+                h = np.matmul(Xs, W0)
                 h += b0
                 np.maximum(h, 0.0, out=h)
             for Wm, b in zip(Wh, bh):
                 h = np.matmul(h, Wm)
                 h += b
                 np.maximum(h, 0.0, out=h)
-            last.append(h.transpose(1, 0, 2).reshape(n, -1))
+            last.append(h.reshape(1, -1) if n == 1 else h.transpose(1, 0, 2).reshape(n, -1))
         h = last[0] if len(last) == 1 else np.concatenate(last, axis=1)
         out = (h @ self.Wo).astype(np.float64)
         out += self.bo
