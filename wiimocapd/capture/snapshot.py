@@ -131,9 +131,21 @@ class SpikeFilter:
     """
 
     @staticmethod
+    def normal(state: _SensorState, x: float, y: float, z: float) -> bool:
+        """The common case, final at once: in range, no jump from the last good value, nothing
+        waiting (False for NaN)."""
+        r, last, j = state.range_g, state.last_good, state.jump_g
+        return state.pending is None and last is not None \
+            and abs(x) <= r and abs(y) <= r and abs(z) <= r \
+            and abs(x - last[0]) <= j and abs(y - last[1]) <= j and abs(z - last[2]) <= j
+
+    @staticmethod
     def feed(state: _SensorState, v: tuple[float, float, float], stats: SpikeStats,
              index: int) -> list[tuple[float, float, float]]:
         """Push one sample; return the samples (0, 1 or 2) that are now final."""
+        if SpikeFilter.normal(state, *v):
+            state.last_good = v
+            return [v]
         r = state.range_g
         if not (abs(v[0]) <= r and abs(v[1]) <= r and abs(v[2]) <= r):  # also catches NaN
             stats.out_of_range[index] += 1
@@ -217,12 +229,7 @@ class SnapshotBuffer:
         with self._lock:
             st = self._states[sensor]
             st.connected = True
-            r, last = st.range_g, st.last_good
-            if st.pending is None and last is not None and abs(x) <= r and abs(y) <= r \
-                    and abs(z) <= r and abs(x - last[0]) <= st.jump_g \
-                    and abs(y - last[1]) <= st.jump_g and abs(z - last[2]) <= st.jump_g:
-                # SpikeFilter.feed's normal case (in range, no jump, nothing pending), inline:
-                # this runs for every sample
+            if SpikeFilter.normal(st, x, y, z):  # feed's common case, without its list
                 st.last_good = (x, y, z)
                 st.sx += x
                 st.sy += y

@@ -136,11 +136,12 @@ def lag_ms(est: NDArray[np.float64], gt: NDArray[np.float64], rate_hz: float = 6
     lags = np.arange(-m, m + 1)
     c = np.zeros(len(lags))
     b = sg[m:n - m]
+    bb = np.sum(b * b)  # the same mocap frames at every delay
     for i, lag in enumerate(lags):
         # estimate late by `lag`: est[t + lag] ~ gt[t]; normalised (Pearson), so an exact
         # copy scores 1 at its true delay and nothing scores higher
         a = se[m + lag:n - m + lag]
-        den = np.sqrt(np.sum(a * a) * np.sum(b * b))
+        den = np.sqrt(np.sum(a * a) * bb)
         c[i] = np.sum(a * b) / den if den > 0 else 0.0
     top = float(c.max())
     if not top > 0.0:

@@ -37,7 +37,9 @@ __all__ = [
     "ReportId",
     "StatusReport",
     "Vec3i",
+    "buttons_of",
     "decode_accel",
+    "decode_buttons",
     "parse_input",
 ]
 
@@ -302,8 +304,10 @@ def buttons_of(word: int) -> Buttons:
     return b
 
 
-def _buttons(p: bytes) -> Buttons:
+def decode_buttons(p: bytes) -> Buttons:
+    """The core buttons of a payload starting ``BB BB`` [XP]."""
     return buttons_of(((p[0] << 8) | p[1]) & BUTTON_MASK)
+
 
 
 def decode_accel(p: bytes) -> Vec3i:
@@ -344,7 +348,7 @@ def _parse_read_data(p: bytes) -> ReadDataReport:
             rid,
         )
     return ReadDataReport(
-        buttons=_buttons(p),
+        buttons=decode_buttons(p),
         size=size,
         error=error,
         address_low16=(p[3] << 8) | p[4],
@@ -367,7 +371,7 @@ def parse_input(data: bytes) -> InputReport:
     if rid == ReportId.STATUS:
         flags = p[2]
         return StatusReport(
-            buttons=_buttons(p),
+            buttons=decode_buttons(p),
             battery_low=bool(flags & STATUS_BATTERY_LOW),
             extension_connected=bool(flags & STATUS_EXTENSION),
             speaker=bool(flags & STATUS_SPEAKER),
@@ -376,10 +380,10 @@ def parse_input(data: bytes) -> InputReport:
             battery=p[5],
         )
     if rid == ReportId.ACK:
-        return AckReport(buttons=_buttons(p), report_id=p[2], error=p[3])
+        return AckReport(buttons=decode_buttons(p), report_id=p[2], error=p[3])
     if rid == ReportId.EXT21:
         return ExtReport(report_id, bytes(p))
-    buttons = _buttons(p)
+    buttons = decode_buttons(p)
     if rid == ReportId.CORE:
         return CoreReport(report_id, buttons)
     if rid == ReportId.CORE_ACCEL:

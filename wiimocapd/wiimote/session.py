@@ -48,7 +48,6 @@ from wiimocapd.wiimote.extension import (
 from wiimocapd.wiimote.identity import NAME_RVL_CNT_01, PRODUCT_RVL_CNT_01, is_wii_remote
 from wiimocapd.wiimote.reports import (
     ACCEL_REPORT_TYPES,
-    BUTTON_MASK,
     EXTENSION_REPORT_TYPES,
     INPUT_PAYLOAD_LEN,
     AckReport,
@@ -57,7 +56,8 @@ from wiimocapd.wiimote.reports import (
     ReadDataReport,
     ReportId,
     StatusReport,
-    buttons_of,
+    decode_accel,
+    decode_buttons,
     parse_input,
 )
 from wiimocapd.wiimote.session_bringup import BringUp
@@ -420,14 +420,10 @@ class WiimoteSession(BringUp):
         a second), decoded from the bytes without a report object: the same events and state
         (a test feeds both paths the same streams). [K wiimod_accel_in_accel, handler_ext]"""
         self._last_data_t = t
-        word = ((data[1] << 8) | data[2]) & BUTTON_MASK
-        if word != self.buttons:
-            self._set_buttons(buttons_of(word), t, events)
+        self._set_buttons(decode_buttons(data[1:3]), t, events)
         cal = self.calibration
         if cal is not None:
-            raw = ((data[3] << 2) | ((data[1] >> 5) & 0x03),
-                   (data[4] << 2) | ((data[2] >> 4) & 0x02),
-                   (data[5] << 2) | ((data[2] >> 5) & 0x02))
+            raw = decode_accel(data[1:6])
             events.append(AccelSample(t, "remote", raw, cal.to_g(raw)))
         if rid == ReportId.CORE_ACCEL_EXT16 and self.extension is ExtensionKind.NUNCHUK:
             ncal = self.nunchuk_calibration

@@ -168,12 +168,13 @@ class LimbNet(PoseMethod):
 
     @staticmethod
     def _input_row(W: NDArray[np.float64], avail: NDArray[np.bool_]) -> NDArray[np.float32]:
-        """The network input: the window (lag-major) then the availability bits, float32."""
-        n = len(W)
-        nw = W.shape[1] * W.shape[2]
-        X = np.empty((n, nw + avail.shape[1]), dtype=np.float32)
-        X[:, :nw] = W.reshape(n, -1)
-        X[:, nw:] = avail
+        """The network input: the window (lag-major) then the availability bits, float32; of
+        windows (n, L, F) with (n, S) bits, or of one window (L, F) with (S,) bits."""
+        lead = W.shape[:-2]
+        nw = W.shape[-2] * W.shape[-1]
+        X = np.empty((*lead, nw + avail.shape[-1]), dtype=np.float32)
+        X[..., :nw] = W.reshape(*lead, nw)
+        X[..., nw:] = avail
         return X
 
     def predict(self, W: NDArray[np.float64], avail: NDArray[np.bool_]
@@ -182,10 +183,7 @@ class LimbNet(PoseMethod):
 
     def predict_one(self, W: NDArray[np.float64], avail: NDArray[np.bool_]
                     ) -> tuple[NDArray[np.float64], int]:
-        x = np.empty(W.size + len(avail), dtype=np.float32)  # _input_row of one window
-        x[:W.size] = W.reshape(-1)
-        x[W.size:] = avail
-        return self._bank.one(x), -1
+        return self._bank.one(self._input_row(W, avail)), -1
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         a: dict[str, NDArray[Any]] = {"y_mean": self.y_mean_, "y_std": self.y_std_}
