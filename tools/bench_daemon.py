@@ -71,6 +71,31 @@ def proc_sample(pid: int) -> tuple[float, float]:
     return cpu, rss_kib / 1024
 
 
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds of each of a process's threads, summed by thread name (the daemon names its
+    threads; the main thread, the tick, is ``tick``)."""
+    out: dict[str, float] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                head, rest = f.read().rsplit(")", 1)
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # ended meanwhile
+        fields = rest.split()
+        name = "tick" if tid == str(pid) else head.split("(", 1)[1]
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return out
+
+
+def per_thread(before: dict[str, float], after: dict[str, float], wall_s: float) -> str:
+    """The daemon's threads by CPU while streaming, busiest first (threads under 0.05 %
+    together as "other")."""
+    pct = {k: 100 * (v - before.get(k, 0.0)) / wall_s for k, v in after.items()}
+    shown = sorted(((v, k) for k, v in pct.items() if v >= 0.05), reverse=True)
+    rest = sum(v for v in pct.values() if v < 0.05)
+    return ", ".join([f"{k} {v:.1f}" for v, k in shown] + [f"other {rest:.1f}"]) + " %"
+
+
 def host_cpu_times() -> list[tuple[int, int]]:
     """(busy, total) jiffies of each core from /proc/stat (idle and iowait are not busy)."""
     out = []
@@ -268,11 +293,14 @@ def main() -> int:
         samples = []
         t_stream = None
         host0 = host1 = None
+        threads0: dict[str, float] = {}
+        threads1: dict[str, float] = {}
         jit: list[str] = []
         while proc.poll() is None:
             time.sleep(1.0)
             try:
                 cpu, rss = proc_sample(proc.pid)
+                threads = thread_cpu(proc.pid)
                 host = host_cpu_times()
                 jit = jit_mapped(proc.pid) or jit
             except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
@@ -284,6 +312,9 @@ def main() -> int:
                 samples.append((now, cpu, rss))
                 host0 = host0 or host
                 host1 = host
+                threads0 = threads0 or threads
+                for k, v in threads.items():  # a sample taken while threads end lacks them
+                    threads1[k] = max(v, threads1.get(k, 0.0))
         proc.wait()
     time.sleep(0.3)
     readers.stop.set()
@@ -337,6 +368,8 @@ def main() -> int:
         ("tick jitter |dt-1/60|", f"p50 {stopped['jitter_p50_ms']:.3f} ms, "
                                   f"p99 {stopped['jitter_p99_ms']:.3f} ms"),
         ("CPU (daemon)", f"{cpu_pct:.1f} % of one core (CPU time / wall, while streaming)"),
+        ("CPU per thread", per_thread(threads0, threads1, s[-1, 0] - s[0, 0] if len(s) > 1
+                                      else float("nan"))),
         ("CPU per core (host)", f"{cores} busy (all processes: the host's load meanwhile)"),
         ("host speed", f"10 M pure-Python additions in {speed_before:.2f} s before, "
                        f"{host_speed_s():.2f} s after (tools/bench-model's yardstick, to "

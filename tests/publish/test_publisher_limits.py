@@ -12,6 +12,7 @@ import pytest
 import zmq
 
 from wiimocapd.errors import ConfigError
+from wiimocapd.publish import guard as guard_module
 from wiimocapd.publish import wire
 from wiimocapd.publish.guard import MAX_INBOUND_MESSAGE
 from wiimocapd.publish.publisher import (
@@ -155,6 +156,67 @@ def test_a_subscriber_that_leaves_takes_its_descriptors_with_it(ctx: zmq.Context
             pump(pub, 0.05)
         assert peer.sock is None and pub.subscribers == 0
         assert open_fds() <= before
+
+
+def test_the_guard_measures_only_the_peers_that_send(ctx: zmq.Context,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Quiet subscribers cost the guard nothing; a peer that starts to flood after a quiet while
+    is measured on its data and cut, with the sweep of every peer out of the test's reach."""
+    monkeypatch.setattr(guard_module, "SWEEP_S", 600.0)
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        quiet = [raw_sub(ctx, endpoint, b"status") for _ in range(5)]
+        flood = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.5)
+        assert pub.subscribers == 6
+        guard = pub._guard
+        assert guard is not None
+        checked: list[int] = []
+        measure = guard._check
+
+        def counted(peers: list, **kw: bool) -> None:
+            checked.append(len(peers))
+            measure(peers, **kw)
+
+        guard._check = counted  # type: ignore[method-assign]
+        pump(pub, 1.0)
+        assert checked == [], "six peers that send nothing: no check at all"
+        for _ in range(20_000):  # 660 kB of distinct subscriptions
+            flood.setsockopt(zmq.SUBSCRIBE, os.urandom(32))
+        deadline = time.monotonic() + 5.0
+        while not pub.guard_cuts.get("budget") and time.monotonic() < deadline:
+            pump(pub, 0.05)
+        assert pub.guard_cuts.get("budget", 0) == 1
+        assert checked and set(checked) == {1}, "only the peer that sent was measured"
+        for s in quiet:
+            drain(s)
+        pump(pub, 0.3)
+        assert all(drain(s) > 5 for s in quiet)
+        for s in [*quiet, flood]:
+            s.close()
+
+
+def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(guard_module, "SWEEP_S", 600.0)  # the request itself wakes the guard
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        light = raw_sub(ctx, endpoint, b"status")
+        heavy = raw_sub(ctx, endpoint, *(b"t%02d" % i for i in range(40)))  # within the budget
+        pump(pub, 0.5)
+        assert pub.subscribers == 2 and not pub.guard_cuts
+        guard = pub._guard
+        assert guard is not None
+        guard.evict_heaviest()
+        deadline = time.monotonic() + 3.0
+        while pub.subscribers > 1 and time.monotonic() < deadline:
+            pump(pub, 0.05)
+        assert pub.guard_cuts == {"evicted": 1}
+        drain(light)
+        pump(pub, 0.3)
+        assert drain(light) > 5 and drain(heavy) == 0
+        light.close()
+        heavy.close()
 
 
 def test_subscriptions_are_read_in_bounded_batches(ctx: zmq.Context) -> None:

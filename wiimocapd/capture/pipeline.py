@@ -21,6 +21,7 @@ import numpy as np
 import structlog
 
 from ..errors import EndOfRecording, TransportError
+from ..osthread import name_current_thread
 from ..transports.base import Clock, MonotonicClock, TimedReport
 from .link import ControllerLink
 from .snapshot import SensorFrame, SnapshotBuffer
@@ -173,6 +174,7 @@ class LiveCapture:
         self.skipped_ticks = 0
 
     def _reader(self, link: ControllerLink) -> None:
+        name_current_thread()
         try:
             while not self.stop_event.is_set():
                 link.step(self.clock.now, self.read_timeout_s, self.scan_interval_s)

@@ -28,6 +28,7 @@ from ..capture.snapshot import SensorFrame
 from ..config import Config
 from ..errors import WiimocapError
 from ..logs import configure_logging
+from ..osthread import name_current_thread
 from ..outputs.base import OutputEnv, OutputFailed, PoseFrame, StatusFrame
 from ..outputs.fanout import OutputChange, OutputSet
 from ..publish import wire
@@ -401,6 +402,7 @@ class Daemon:
         config and model, build and run the new estimator once, apply the outputs' new
         settings (or open new ones). The tick thread then only swaps references
         (:meth:`_apply`)."""
+        name_current_thread()
         self.notifier.reloading()
         result = _Reload()
         try:

@@ -17,10 +17,14 @@ bounds none of it: every subscription goes into the socket's prefix trie (a 50 M
   - or, on request (:meth:`PeerGuard.evict_heaviest`, when the socket holds too many distinct
     subscriptions), the tcp peer that has sent the most.
 
-The guard keeps a duplicate of each tcp connection's descriptor, so a check is two system calls
-per peer (is libzmq's descriptor still that connection, and what has it received); when libzmq
-closes a connection the duplicate is closed on its event, or at the next check if the event is
-missed, so the connection's end is delayed by about :data:`OLD_CHECK_S` at most.
+The guard keeps a duplicate of each tcp connection's descriptor in an edge-triggered epoll set,
+so it wakes when a peer sends something, not on a timer: a peer is measured within
+:data:`MIN_CHECK_S` of sending (the checks are at most that often, however many peers send), and
+peers that send nothing cost nothing (a subscriber sends only its handshake, its subscriptions
+and perhaps heartbeats). A check is two system calls per peer (is libzmq's descriptor still that
+connection, and what has it received). When libzmq closes a connection the duplicate is closed on
+the monitor's event, or at the next sweep of every peer if the event was missed (every
+:data:`SWEEP_S`), so the connection's end is delayed by that much at most.
 
 Unix-socket (``ipc://``) peers are counted against ``max_peers`` but cannot be measured; they
 are limited by the directory's permissions (group ``wiimocapd``). Cuts are logged
@@ -29,7 +33,9 @@ are limited by the directory's permissions (group ``wiimocapd``). Cuts are logge
 
 from __future__ import annotations
 
+import math
 import os
+import select
 import socket
 import struct
 import threading
@@ -39,6 +45,8 @@ from typing import Any, Final, cast
 
 import zmq
 from zmq.utils.monitor import parse_monitor_message
+
+from wiimocapd.osthread import name_current_thread, set_timer_slack
 
 #: ``ZMQ_MAXMSGSIZE`` of the publishing socket: a subscription is 1 byte plus the topic prefix,
 #: and CURVE's INITIATE command (~300 bytes with metadata, checked against the same limit) must
@@ -50,10 +58,10 @@ DEFAULT_MAX_PEERS: Final = 64
 DEFAULT_BUDGET_BYTES: Final = 4096
 #: ... plus this much per second it stays connected (CURVE heartbeats every 0.25 s fit).
 DEFAULT_BUDGET_RATE: Final = 256.0
-#: Connections younger than this are checked every YOUNG_CHECK_S (a flood starts on connect).
-YOUNG_S: Final = 2.0
-YOUNG_CHECK_S: Final = 0.005
-OLD_CHECK_S: Final = 0.02
+#: The peers that sent something are measured at most this often (a flood is cut within it).
+MIN_CHECK_S: Final = 0.005
+#: Every peer is measured this often whether it sent or not (a close whose event was lost).
+SWEEP_S: Final = 0.25
 #: One log line per this many seconds and reason, with the count of cuts since the last one.
 LOG_EVERY_S: Final = 5.0
 
@@ -62,20 +70,6 @@ _TCPI_BYTES_RECEIVED_OFFSET: Final = 128  # struct tcp_info (Linux >= 4.1)
 _TCP_INFO_LEN: Final = 232
 
 _EVENTS: Final = zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CLOSED
-_PR_SET_TIMERSLACK: Final = 29
-
-
-def _set_timer_slack(seconds: float) -> None:
-    """Let the kernel fire this thread's timers up to ``seconds`` late, so that its wake-ups can
-    share one with another timer's (on a VM, each wake of an idle CPU costs ~0.1 ms of CPU
-    time). Linux only; elsewhere nothing."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_TIMERSLACK, max(1, int(seconds * 1e9)), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
 
 
 @dataclass
@@ -150,6 +144,11 @@ class PeerGuard:
         self._sock = sock
         self._monitor = sock.get_monitor_socket(_EVENTS)
         self._peers: dict[int, _Peer] = {}
+        """By libzmq's descriptor."""
+        self._by_dup: dict[int, _Peer] = {}
+        """The measurable peers by our duplicate's descriptor (the epoll set's key)."""
+        self._epoll = select.epoll()
+        self._wake = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
         self._lock = threading.Lock()
         self._evict = threading.Event()
         self._stop = threading.Event()
@@ -165,38 +164,64 @@ class PeerGuard:
 
     def evict_heaviest(self) -> None:
         """Ask the guard to cut the tcp peer that has sent the most (asynchronous)."""
-        self._evict.set()
+        if not self._stop.is_set():
+            self._evict.set()
+            self._kick()
 
     def stop(self, timeout_s: float = 1.0) -> None:
         """Stop watching (call from the socket's owner thread, before closing the socket)."""
         if self._stop.is_set():
             return
         self._stop.set()
+        self._kick()
         try:
             self._sock.disable_monitor()
         except zmq.ZMQError:
             pass
         self._thread.join(timeout_s)
+        if not self._thread.is_alive():  # else a late kick could hit a reused number
+            os.close(self._wake)
+
+    def _kick(self) -> None:
+        try:
+            os.eventfd_write(self._wake, 1)
+        except OSError:  # counter full (never in practice)
+            pass
 
     # -- the guard thread ------------------------------------------------------------------------
     def _run(self) -> None:
         monitor = self._monitor
         poller = zmq.Poller()  # one for the thread's life (Socket.poll builds one per call)
         poller.register(monitor, zmq.POLLIN)
-        slack = None
+        poller.register(self._wake, zmq.POLLIN)
+        poller.register(self._epoll.fileno(), zmq.POLLIN)
+        name_current_thread()
+        set_timer_slack(MIN_CHECK_S / 4)
+        next_sweep = self.clock() + SWEEP_S
         try:
             while not self._stop.is_set():
-                with self._lock:
-                    now = self.clock()
-                    young = any(now - p.since < YOUNG_S for p in self._peers.values())
-                wait = YOUNG_CHECK_S if young else OLD_CHECK_S
-                if wait != slack:  # checks every `wait` to 1.25 `wait`
-                    _set_timer_slack(wait / 4)
-                    slack = wait
-                if poller.poll(int(wait * 1000)):
-                    while cast(int, monitor.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
-                        self._event(parse_monitor_message(monitor.recv_multipart()))
-                self._check()
+                wait_ms = max(0, math.ceil((next_sweep - self.clock()) * 1000))
+                ready = dict(poller.poll(wait_ms))
+                if self._wake in ready:
+                    try:
+                        os.eventfd_read(self._wake)
+                    except BlockingIOError:
+                        pass
+                while cast(int, monitor.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
+                    self._event(parse_monitor_message(monitor.recv_multipart()))
+                # every peer that sent since the last look (edge-triggered: one entry each)
+                sent = self._epoll.poll(0, len(self._by_dup) + 1) if self._by_dup else ()
+                now = self.clock()
+                evict = self._evict.is_set()
+                if evict:
+                    self._evict.clear()
+                if now >= next_sweep or evict:
+                    self._check(list(self._by_dup.values()), evict=evict)
+                    next_sweep = now + SWEEP_S
+                elif sent:
+                    self._check([p for fd, _ in sent if (p := self._by_dup.get(fd))])
+                if sent:  # a flood wakes the thread at most every MIN_CHECK_S
+                    self._stop.wait(MIN_CHECK_S)
         except zmq.ZMQError:  # the context is going away
             pass
         finally:
@@ -204,7 +229,8 @@ class PeerGuard:
             with self._lock:
                 peers, self._peers = list(self._peers.values()), {}
             for p in peers:
-                p.close()
+                self._release(p)
+            self._epoll.close()
 
     def _event(self, ev: Any) -> None:
         event, fd = ev["event"], int(ev["value"])
@@ -226,6 +252,10 @@ class PeerGuard:
                 peer = _Peer(fd, None, ino or 0, self.clock())
             else:
                 peer = _Peer(fd, sock, ino, self.clock())
+                # registered while data may be waiting: epoll reports it at once
+                self._epoll.register(sock.fileno(), select.EPOLLIN | select.EPOLLET)
+                self._by_dup[sock.fileno()] = peer
+                self._check([peer])  # what it sent before we watched
             with self._lock:
                 self._peers[fd] = peer
         elif event in (zmq.EVENT_DISCONNECTED, zmq.EVENT_CLOSED):
@@ -235,18 +265,27 @@ class PeerGuard:
         with self._lock:
             peer = self._peers.pop(fd, None)
         if peer is not None:
-            peer.close()
+            self._release(peer)
 
-    def _check(self) -> None:
-        """Measure every tcp peer; cut the ones over budget (and the heaviest, if asked).
+    def _release(self, peer: _Peer) -> None:
+        """Close our duplicate, out of the epoll set first (a set entry outlives its descriptor
+        while libzmq's descriptor of the same connection is open)."""
+        if peer.sock is not None:
+            dup = peer.sock.fileno()
+            if self._by_dup.pop(dup, None) is peer:
+                try:
+                    self._epoll.unregister(dup)
+                except (OSError, ValueError):
+                    pass
+        peer.close()
+
+    def _check(self, peers: list[_Peer], *, evict: bool = False) -> None:
+        """Measure ``peers``; cut the ones over budget, and with ``evict`` the one of them that
+        has sent the most.
 
         Each peer costs two system calls: ``fstat`` of libzmq's descriptor (still the same
         connection?) and ``TCP_INFO`` on our duplicate."""
         now = self.clock()
-        evict = self._evict.is_set()
-        self._evict.clear()
-        with self._lock:
-            peers = list(self._peers.values())
         heaviest: tuple[int, _Peer] | None = None
         for p in peers:
             sock = p.sock
@@ -277,7 +316,7 @@ class PeerGuard:
         with self._lock:
             if self._peers.get(peer.fd) is peer:
                 del self._peers[peer.fd]
-        peer.close()
+        self._release(peer)
 
     def _cut(self, sock: socket.socket, reason: str, why: str) -> None:
         """Shut the connection down (libzmq then sees the peer go) and log, rate-limited."""

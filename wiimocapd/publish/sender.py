@@ -23,6 +23,7 @@ import structlog
 import zmq
 
 from wiimocapd.errors import ConfigError
+from wiimocapd.osthread import name_current_thread
 from wiimocapd.publish import wire
 from wiimocapd.publish.publisher import ZmqPublisher
 
@@ -166,6 +167,7 @@ class PublisherThread:
 
     # -- the thread ----------------------------------------------------------------------------
     def _run(self) -> None:
+        name_current_thread()
         pub = self._pub
         poller = zmq.Poller()
         poller.register(self._wake, zmq.POLLIN)
