@@ -79,11 +79,12 @@ def thread_cpu(pid: int) -> dict[str, float]:
         try:
             with open(f"/proc/{pid}/task/{tid}/stat") as f:
                 head, rest = f.read().rsplit(")", 1)
-        except (FileNotFoundError, ProcessLookupError):
+            fields = rest.split()
+            cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK
+        except (OSError, ValueError, IndexError):
             continue  # ended meanwhile
-        fields = rest.split()
         name = "tick" if tid == str(pid) else head.split("(", 1)[1]
-        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+        out[name] = out.get(name, 0.0) + cpu
     return out
 
 

@@ -7,12 +7,14 @@ import os
 import socket
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 import zmq
 
 from wiimocapd.errors import ConfigError
 from wiimocapd.publish import guard as guard_module
+from wiimocapd.publish import publisher as publisher_module
 from wiimocapd.publish import wire
 from wiimocapd.publish.guard import MAX_INBOUND_MESSAGE
 from wiimocapd.publish.publisher import (
@@ -158,42 +160,104 @@ def test_a_subscriber_that_leaves_takes_its_descriptors_with_it(ctx: zmq.Context
         assert open_fds() <= before
 
 
-def test_the_guard_measures_only_the_peers_that_send(ctx: zmq.Context,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    """Quiet subscribers cost the guard nothing; a peer that starts to flood after a quiet while
-    is measured on its data and cut, with the sweep of every peer out of the test's reach."""
+@pytest.fixture
+def guard_timers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Connections old after 0.2 s, the sweep of every peer out of a test's reach, and no
+    eviction for the number of distinct subscriptions: only the signs of data remain."""
+    monkeypatch.setattr(guard_module, "YOUNG_S", 0.2)
     monkeypatch.setattr(guard_module, "SWEEP_S", 600.0)
+    monkeypatch.setattr(publisher_module, "MAX_TOPICS", 10**6)
+
+
+def counting_checks(pub: ZmqPublisher) -> list[int]:
+    """How many peers each of the guard's checks looks at, from now on."""
+    guard = pub._guard
+    assert guard is not None
+    checked: list[int] = []
+    measure = guard._check
+
+    def counted(peers: list, **kw: bool) -> None:
+        checked.append(len(peers))
+        measure(peers, **kw)
+
+    guard._check = counted  # type: ignore[method-assign]
+    return checked
+
+
+def test_the_guard_sleeps_while_old_peers_only_listen(ctx: zmq.Context,
+                                                      guard_timers: None) -> None:
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     with ZmqPublisher([endpoint], xpub=True) as pub:
-        quiet = [raw_sub(ctx, endpoint, b"status") for _ in range(5)]
-        flood = raw_sub(ctx, endpoint, b"status")
+        subs = [raw_sub(ctx, endpoint, b"status") for _ in range(6)]
         pump(pub, 0.5)
         assert pub.subscribers == 6
-        guard = pub._guard
-        assert guard is not None
-        checked: list[int] = []
-        measure = guard._check
-
-        def counted(peers: list, **kw: bool) -> None:
-            checked.append(len(peers))
-            measure(peers, **kw)
-
-        guard._check = counted  # type: ignore[method-assign]
+        checked = counting_checks(pub)
         pump(pub, 1.0)
-        assert checked == [], "six peers that send nothing: no check at all"
+        assert checked == [], "six old peers that send nothing: no check at all"
+        late = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.3)
+        assert len(checked) >= 10 and 1 in checked, "a young peer is checked on a timer"
+        for s in [*subs, late]:
+            s.close()
+
+
+def test_a_flood_waiting_in_the_kernel_is_cut_on_the_epoll_hint(ctx: zmq.Context,
+                                                                guard_timers: None) -> None:
+    """Nobody reads the socket meanwhile, so libzmq's pipe fills and the flood waits in the
+    kernel: the guard measures that one peer and cuts it."""
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        quiet = [raw_sub(ctx, endpoint, b"status") for _ in range(3)]
+        flood = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.5)
+        checked = counting_checks(pub)
         for _ in range(20_000):  # 660 kB of distinct subscriptions
             flood.setsockopt(zmq.SUBSCRIBE, os.urandom(32))
         deadline = time.monotonic() + 5.0
         while not pub.guard_cuts.get("budget") and time.monotonic() < deadline:
-            pump(pub, 0.05)
-        assert pub.guard_cuts.get("budget", 0) == 1
-        assert checked and set(checked) == {1}, "only the peer that sent was measured"
-        for s in quiet:
-            drain(s)
-        pump(pub, 0.3)
-        assert all(drain(s) > 5 for s in quiet)
+            time.sleep(0.01)
+        assert pub.guard_cuts == {"budget": 1}
+        assert checked and set(checked) == {1}, "only the peer whose data waited was measured"
         for s in [*quiet, flood]:
             s.close()
+
+
+class _NoHint:
+    """The guard's epoll set with its hint taken away: what it reports is consumed, not told
+    (as when libzmq reads a peer's data before the guard looks)."""
+
+    def __init__(self, epoll: Any) -> None:
+        self.epoll = epoll
+
+    def poll(self, timeout: float = -1, maxevents: int = -1) -> list:
+        self.epoll.poll(timeout, maxevents)
+        return []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.epoll, name)
+
+
+def test_an_old_peer_that_floods_slowly_is_cut(ctx: zmq.Context, guard_timers: None) -> None:
+    """A flood that libzmq reads as it comes leaves nothing waiting in the kernel for the
+    epoll hint: the publisher's reading of its subscriptions is what wakes the guard."""
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        assert pub._guard is not None
+        pub._guard._epoll = _NoHint(pub._guard._epoll)  # type: ignore[assignment]
+        good = raw_sub(ctx, endpoint, b"status")
+        flood = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.5)  # both old now
+        deadline = time.monotonic() + 5.0
+        while not pub.guard_cuts.get("budget") and time.monotonic() < deadline:
+            for _ in range(50):  # 1.7 kB at a time, read between the bursts
+                flood.setsockopt(zmq.SUBSCRIBE, os.urandom(32))
+            pump(pub, 0.02)
+        assert pub.guard_cuts == {"budget": 1}
+        drain(good)
+        pump(pub, 0.3)
+        assert drain(good) > 5, "the other keeps streaming"
+        good.close()
+        flood.close()
 
 
 def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,
@@ -202,7 +266,8 @@ def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     with ZmqPublisher([endpoint], xpub=True) as pub:
         light = raw_sub(ctx, endpoint, b"status")
-        heavy = raw_sub(ctx, endpoint, *(b"t%02d" % i for i in range(40)))  # within the budget
+        heavy = raw_sub(ctx, endpoint, b"status",
+                        *(b"t%02d" % i for i in range(40)))  # within the budget
         pump(pub, 0.5)
         assert pub.subscribers == 2 and not pub.guard_cuts
         guard = pub._guard
@@ -213,6 +278,7 @@ def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,
             pump(pub, 0.05)
         assert pub.guard_cuts == {"evicted": 1}
         drain(light)
+        drain(heavy)  # what it had before the cut
         pump(pub, 0.3)
         assert drain(light) > 5 and drain(heavy) == 0
         light.close()

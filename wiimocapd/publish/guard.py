@@ -17,14 +17,20 @@ bounds none of it: every subscription goes into the socket's prefix trie (a 50 M
   - or, on request (:meth:`PeerGuard.evict_heaviest`, when the socket holds too many distinct
     subscriptions), the tcp peer that has sent the most.
 
-The guard keeps a duplicate of each tcp connection's descriptor in an edge-triggered epoll set,
-so it wakes when a peer sends something, not on a timer: a peer is measured within
-:data:`MIN_CHECK_S` of sending (the checks are at most that often, however many peers send), and
-peers that send nothing cost nothing (a subscriber sends only its handshake, its subscriptions
-and perhaps heartbeats). A check is two system calls per peer (is libzmq's descriptor still that
-connection, and what has it received). When libzmq closes a connection the duplicate is closed on
-the monitor's event, or at the next sweep of every peer if the event was missed (every
-:data:`SWEEP_S`), so the connection's end is delayed by that much at most.
+The guard keeps a duplicate of each tcp connection's descriptor; a check is two system calls per
+peer (is libzmq's descriptor still that connection, and what has it received). A peer is checked
+
+- every :data:`MIN_CHECK_S` for its first :data:`YOUNG_S` (a flood starts on connect);
+- within :data:`MIN_CHECK_S` of the publisher reading a message from the socket (subscriptions,
+  :meth:`PeerGuard.peers_sent`: then every peer, as XPUB does not say whose it was);
+- within :data:`MIN_CHECK_S` of its data waiting unread in the kernel: the duplicates are in an
+  edge-triggered epoll set. That is a hint only: epoll re-checks readiness when it reports, so
+  data libzmq has already read goes unreported; it catches the floods libzmq cannot keep up with;
+- and at the latest every :data:`SWEEP_S` (traffic the publisher never sees, e.g. ZMTP PINGs,
+  handled inside libzmq; and a close whose monitor event was lost, so that connection's end is
+  delayed by that much at most).
+
+Between these the guard sleeps: old subscribers that only listen cost a sweep 10 times a second.
 
 Unix-socket (``ipc://``) peers are counted against ``max_peers`` but cannot be measured; they
 are limited by the directory's permissions (group ``wiimocapd``). Cuts are logged
@@ -58,10 +64,12 @@ DEFAULT_MAX_PEERS: Final = 64
 DEFAULT_BUDGET_BYTES: Final = 4096
 #: ... plus this much per second it stays connected (CURVE heartbeats every 0.25 s fit).
 DEFAULT_BUDGET_RATE: Final = 256.0
-#: The peers that sent something are measured at most this often (a flood is cut within it).
+#: Connections younger than this are checked every MIN_CHECK_S (a flood starts on connect) ...
+YOUNG_S: Final = 2.0
+#: ... and a sign that peers sent something is acted on within this (checks at most this often).
 MIN_CHECK_S: Final = 0.005
-#: Every peer is measured this often whether it sent or not (a close whose event was lost).
-SWEEP_S: Final = 0.25
+#: Every peer is checked at least this often, whatever the signs.
+SWEEP_S: Final = 0.1
 #: One log line per this many seconds and reason, with the count of cuts since the last one.
 LOG_EVERY_S: Final = 5.0
 
@@ -140,7 +148,8 @@ class PeerGuard:
         self.budget_rate = budget_rate
         self.clock = clock
         self.cuts: dict[str, int] = {}
-        """Connections shut down so far, by reason (``max_peers``, ``budget``, ``evicted``)."""
+        """Connections shut down so far, by reason (``max_peers``, ``budget``, ``evicted``,
+        ``unwatched``: the guard could not watch it)."""
         self._sock = sock
         self._monitor = sock.get_monitor_socket(_EVENTS)
         self._peers: dict[int, _Peer] = {}
@@ -151,6 +160,7 @@ class PeerGuard:
         self._wake = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
         self._lock = threading.Lock()
         self._evict = threading.Event()
+        self._inbound = threading.Event()
         self._stop = threading.Event()
         self._logged: dict[str, tuple[float, int]] = {}
         self._thread = threading.Thread(target=self._run, daemon=True, name="zmq-peer-guard")
@@ -166,6 +176,13 @@ class PeerGuard:
         """Ask the guard to cut the tcp peer that has sent the most (asynchronous)."""
         if not self._stop.is_set():
             self._evict.set()
+            self._kick()
+
+    def peers_sent(self) -> None:
+        """Tell the guard that the socket delivered messages from its peers (the owner thread
+        read subscriptions): every peer is checked within MIN_CHECK_S (asynchronous)."""
+        if not self._inbound.is_set() and not self._stop.is_set():
+            self._inbound.set()
             self._kick()
 
     def stop(self, timeout_s: float = 1.0) -> None:
@@ -200,8 +217,10 @@ class PeerGuard:
         next_sweep = self.clock() + SWEEP_S
         try:
             while not self._stop.is_set():
-                wait_ms = max(0, math.ceil((next_sweep - self.clock()) * 1000))
-                ready = dict(poller.poll(wait_ms))
+                now = self.clock()
+                young = any(now - p.since < YOUNG_S for p in self._by_dup.values())
+                due = min(next_sweep, now + MIN_CHECK_S) if young else next_sweep
+                ready = dict(poller.poll(max(0, math.ceil((due - now) * 1000))))
                 if self._wake in ready:
                     try:
                         os.eventfd_read(self._wake)
@@ -209,21 +228,32 @@ class PeerGuard:
                         pass
                 while cast(int, monitor.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
                     self._event(parse_monitor_message(monitor.recv_multipart()))
-                # every peer that sent since the last look (edge-triggered: one entry each)
-                sent = self._epoll.poll(0, len(self._by_dup) + 1) if self._by_dup else ()
+                # peers whose data waits unread (a hint: see the module docstring)
+                waiting = self._epoll.poll(0, len(self._by_dup) + 1) if self._by_dup else ()
                 now = self.clock()
-                evict = self._evict.is_set()
-                if evict:
+                evict, inbound = self._evict.is_set(), self._inbound.is_set()
+                if evict:  # cleared only once seen: a request set meanwhile waits for the next
                     self._evict.clear()
-                if now >= next_sweep or evict:
+                if inbound:
+                    self._inbound.clear()
+                if now >= next_sweep or evict or inbound:
                     self._check(list(self._by_dup.values()), evict=evict)
                     next_sweep = now + SWEEP_S
-                elif sent:
-                    self._check([p for fd, _ in sent if (p := self._by_dup.get(fd))])
-                if sent:  # a flood wakes the thread at most every MIN_CHECK_S
+                else:
+                    due_now = {id(p): p for p in self._by_dup.values()
+                               if now - p.since < YOUNG_S}
+                    due_now.update((id(p), p) for fd, _ in waiting
+                                   if (p := self._by_dup.get(fd)) is not None)
+                    if due_now:
+                        self._check(list(due_now.values()))
+                if waiting or inbound:  # signs of a flood: act on them at most every MIN_CHECK_S
                     self._stop.wait(MIN_CHECK_S)
         except zmq.ZMQError:  # the context is going away
             pass
+        except Exception:  # a bug: say so (the socket keeps serving, unguarded)
+            import structlog
+
+            structlog.get_logger("wiimocapd.publish").exception("peer_guard_failed")
         finally:
             self._monitor.close(linger=0)
             with self._lock:
@@ -249,15 +279,20 @@ class PeerGuard:
             ino = _inode(sock.fileno())
             if ino is None or bytes_received(sock) is None:  # not tcp: counted, not measured
                 sock.close()
-                peer = _Peer(fd, None, ino or 0, self.clock())
-            else:
-                peer = _Peer(fd, sock, ino, self.clock())
-                # registered while data may be waiting: epoll reports it at once
+                with self._lock:
+                    self._peers[fd] = _Peer(fd, None, ino or 0, self.clock())
+                return
+            try:
                 self._epoll.register(sock.fileno(), select.EPOLLIN | select.EPOLLET)
-                self._by_dup[sock.fileno()] = peer
-                self._check([peer])  # what it sent before we watched
+            except OSError as err:  # e.g. fs.epoll.max_user_watches: refuse what we can't watch
+                self._cut(sock, "unwatched", f"cannot watch the connection: {err}")
+                sock.close()
+                return
+            peer = _Peer(fd, sock, ino, self.clock())
+            self._by_dup[sock.fileno()] = peer
             with self._lock:
                 self._peers[fd] = peer
+            self._check([peer])  # what it sent before it was watched
         elif event in (zmq.EVENT_DISCONNECTED, zmq.EVENT_CLOSED):
             self._drop(fd)
 

@@ -366,7 +366,7 @@ class ZmqPublisher:
         if not self._xpub:
             return 0
         self._claim()
-        n = 0
+        n = read = 0
         wait_ms = int(timeout_s * 1000)
         for _ in range(max_messages):
             if wait_ms:
@@ -376,14 +376,18 @@ class ZmqPublisher:
             elif not cast(int, self._socket.getsockopt(zmq.EVENTS)) & zmq.POLLIN:
                 break  # the same question as poll(0), without building a poller (every tick)
             msg = self._socket.recv(zmq.NOBLOCK)
+            read += 1
             if msg[:1] == b"\x01":
                 n += 1
                 if len(self.topics) < 4 * MAX_TOPICS:
                     self.topics.add(msg[1:])
             elif msg[:1] == b"\x00":
                 self.topics.discard(msg[1:])
-        if len(self.topics) > MAX_TOPICS and self._guard is not None:
-            self._guard.evict_heaviest()
+        if self._guard is not None:
+            if read:  # whose they were, XPUB does not say: the guard checks every peer
+                self._guard.peers_sent()
+            if len(self.topics) > MAX_TOPICS:
+                self._guard.evict_heaviest()
         self.subscribes += n
         return n
 
