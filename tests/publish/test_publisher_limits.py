@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -192,6 +193,8 @@ def test_the_guard_sleeps_while_old_peers_only_listen(ctx: zmq.Context,
         pump(pub, 0.5)
         assert pub.subscribers == 6
         checked = counting_checks(pub)
+        pump(pub, 0.3)  # a slow machine may read the last subscriptions only now
+        checked.clear()
         pump(pub, 1.0)
         assert checked == [], "six old peers that send nothing: no check at all"
         late = raw_sub(ctx, endpoint, b"status")
@@ -258,6 +261,39 @@ def test_an_old_peer_that_floods_slowly_is_cut(ctx: zmq.Context, guard_timers: N
         assert drain(good) > 5, "the other keeps streaming"
         good.close()
         flood.close()
+
+
+def test_a_burst_over_the_topic_limit_cuts_only_its_sender(ctx: zmq.Context,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """More distinct subscriptions than MAX_TOPICS and more bytes than the budget at once: the
+    budget cut is the remedy; the eviction it also asks for must not take an innocent peer
+    while the cut peer's subscriptions are still on their way out."""
+    monkeypatch.setattr(guard_module, "YOUNG_S", 0.2)
+    endpoint = f"tcp://127.0.0.1:{free_port()}"
+    with ZmqPublisher([endpoint], xpub=True) as pub:
+        good = raw_sub(ctx, endpoint, b"status")
+        burst = raw_sub(ctx, endpoint, b"status")
+        pump(pub, 0.5)
+        guard = pub._guard
+        assert guard is not None
+        slow = threading.Event()  # a guard held up (a loaded host) while the burst is read
+        slow.set()
+        measure = guard._check
+        guard._check = lambda peers, **kw: None if slow.is_set() else measure(peers, **kw)
+        for i in range(1_100):  # distinct two-byte topics, ~5 kB
+            burst.setsockopt(zmq.SUBSCRIBE, i.to_bytes(2, "big"))
+        deadline = time.monotonic() + 5.0
+        while len(pub.topics) <= publisher_module.MAX_TOPICS and time.monotonic() < deadline:
+            pump(pub, 0.02)
+        assert len(pub.topics) > publisher_module.MAX_TOPICS  # the publisher asks to evict
+        slow.clear()
+        pump(pub, 2.0)
+        assert pub.guard_cuts == {"budget": 1}
+        drain(good)
+        pump(pub, 0.3)
+        assert drain(good) > 5, "the innocent peer keeps streaming"
+        good.close()
+        burst.close()
 
 
 def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,

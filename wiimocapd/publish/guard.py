@@ -70,6 +70,8 @@ YOUNG_S: Final = 2.0
 MIN_CHECK_S: Final = 0.005
 #: Every peer is checked at least this often, whatever the signs.
 SWEEP_S: Final = 0.1
+#: No eviction (too many distinct subscriptions) until this long after the last cut.
+EVICT_AFTER_CUT_S: Final = 1.0
 #: One log line per this many seconds and reason, with the count of cuts since the last one.
 LOG_EVERY_S: Final = 5.0
 
@@ -163,6 +165,7 @@ class PeerGuard:
         self._inbound = threading.Event()
         self._stop = threading.Event()
         self._logged: dict[str, tuple[float, int]] = {}
+        self._last_cut = -math.inf
         self._thread = threading.Thread(target=self._run, daemon=True, name="zmq-peer-guard")
         self._thread.start()
 
@@ -215,11 +218,12 @@ class PeerGuard:
         name_current_thread()
         set_timer_slack(MIN_CHECK_S / 4)
         next_sweep = self.clock() + SWEEP_S
+        last_young = -math.inf
         try:
             while not self._stop.is_set():
                 now = self.clock()
                 young = any(now - p.since < YOUNG_S for p in self._by_dup.values())
-                due = min(next_sweep, now + MIN_CHECK_S) if young else next_sweep
+                due = min(next_sweep, max(now, last_young + MIN_CHECK_S)) if young else next_sweep
                 ready = dict(poller.poll(max(0, math.ceil((due - now) * 1000))))
                 if self._wake in ready:
                     try:
@@ -232,16 +236,20 @@ class PeerGuard:
                 waiting = self._epoll.poll(0, len(self._by_dup) + 1) if self._by_dup else ()
                 now = self.clock()
                 evict, inbound = self._evict.is_set(), self._inbound.is_set()
-                if evict:  # cleared only once seen: a request set meanwhile waits for the next
+                if evict:  # cleared only once seen (this pass serves a request set meanwhile)
                     self._evict.clear()
                 if inbound:
                     self._inbound.clear()
                 if now >= next_sweep or evict or inbound:
                     self._check(list(self._by_dup.values()), evict=evict)
-                    next_sweep = now + SWEEP_S
+                    self._sweep_unmeasured()
+                    next_sweep, last_young = now + SWEEP_S, now
                 else:
+                    young_due = now - last_young >= MIN_CHECK_S
+                    if young_due:
+                        last_young = now
                     due_now = {id(p): p for p in self._by_dup.values()
-                               if now - p.since < YOUNG_S}
+                               if young_due and now - p.since < YOUNG_S}
                     due_now.update((id(p), p) for fd, _ in waiting
                                    if (p := self._by_dup.get(fd)) is not None)
                     if due_now:
@@ -267,8 +275,13 @@ class PeerGuard:
         if event == zmq.EVENT_ACCEPTED:
             self._drop(fd)  # a close we did not hear of: that number is a new connection now
             try:
-                sock = socket.socket(fileno=os.dup(fd))
+                dup = os.dup(fd)
             except OSError:
+                return
+            try:
+                sock = socket.socket(fileno=dup)
+            except OSError:  # the number is something else already
+                os.close(dup)
                 return
             with self._lock:
                 full = len(self._peers) >= self.max_peers
@@ -322,6 +335,7 @@ class PeerGuard:
         connection?) and ``TCP_INFO`` on our duplicate."""
         now = self.clock()
         heaviest: tuple[int, _Peer] | None = None
+        cut = False
         for p in peers:
             sock = p.sock
             if sock is None:
@@ -338,14 +352,28 @@ class PeerGuard:
                 self._cut(sock, "budget", f"sent {received} bytes, more than a subscriber "
                                           f"needs ({int(allowed)})")
                 self._forget(p)
+                cut = True
             elif heaviest is None or received > heaviest[0]:
                 heaviest = (received, p)
-        if evict and heaviest is not None:
+        if cut:
+            self._last_cut = now
+        # an eviction waits until the subscriptions of the last cut peer have had time to go
+        # (libzmq drops them after the ones it had queued): else it would cut innocent peers
+        if evict and heaviest is not None and now - self._last_cut >= EVICT_AFTER_CUT_S:
             p = heaviest[1]
             if p.sock is not None and _inode(p.fd) == p.ino:
                 self._cut(p.sock, "evicted", f"too many distinct subscriptions; this peer "
                                              f"sent the most ({heaviest[0]} bytes)")
                 self._forget(p)
+                self._last_cut = now
+
+    def _sweep_unmeasured(self) -> None:
+        """Forget the ``ipc://`` peers whose descriptor libzmq closed (a lost close event)."""
+        with self._lock:
+            gone = [p for p in self._peers.values()
+                    if p.sock is None and p.ino and _inode(p.fd) != p.ino]
+            for p in gone:
+                del self._peers[p.fd]
 
     def _forget(self, peer: _Peer) -> None:
         with self._lock:
