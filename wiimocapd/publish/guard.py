@@ -15,7 +15,9 @@ bounds none of it: every subscription goes into the socket's prefix trie (a 50 M
   - that has sent more than ``budget_bytes`` plus ``budget_rate`` bytes per second of its age
     (the kernel's ``tcpi_bytes_received``; tcp only),
   - or, on request (:meth:`PeerGuard.evict_heaviest`, when the socket holds too many distinct
-    subscriptions), the tcp peer that has sent the most.
+    subscriptions), the tcp peer that has sent the most, but not within
+    :data:`EVICT_AFTER_CUT_S` of another cut (the subscriptions of a peer just cut are still
+    leaving the socket; an eviction then would take an innocent peer).
 
 The guard keeps a duplicate of each tcp connection's descriptor; a check is two system calls per
 peer (is libzmq's descriptor still that connection, and what has it received). A peer is checked
