@@ -72,6 +72,13 @@ def drain(sock: zmq.Socket) -> int:
     return n
 
 
+def streams_on(pub: ZmqPublisher, sub: zmq.Socket) -> bool:
+    """Past what it had queued, ``sub`` still gets what the publisher sends."""
+    drain(sub)
+    pump(pub, 0.3)
+    return drain(sub) > 5
+
+
 def test_a_frame_over_the_size_limit_drops_only_that_peer(ctx: zmq.Context) -> None:
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     with ZmqPublisher([endpoint], xpub=True) as pub:
@@ -96,9 +103,7 @@ def test_a_peer_that_sends_more_than_a_subscriber_needs_is_cut(ctx: zmq.Context)
         pump(pub, 1.5)
         assert pub.guard_cuts.get("budget", 0) >= 1
         assert len(pub.topics) < 2_000, "the cut peer's subscriptions left with it"
-        drain(good)
-        pump(pub, 0.3)
-        assert drain(good) > 5, "the others keep streaming"
+        assert streams_on(pub, good), "the others keep streaming"
         good.close()
         flood.close()
 
@@ -256,9 +261,7 @@ def test_an_old_peer_that_floods_slowly_is_cut(ctx: zmq.Context, guard_timers: N
                 flood.setsockopt(zmq.SUBSCRIBE, os.urandom(32))
             pump(pub, 0.02)
         assert pub.guard_cuts == {"budget": 1}
-        drain(good)
-        pump(pub, 0.3)
-        assert drain(good) > 5, "the other keeps streaming"
+        assert streams_on(pub, good), "the other keeps streaming"
         good.close()
         flood.close()
 
@@ -289,9 +292,7 @@ def test_a_burst_over_the_topic_limit_cuts_only_its_sender(ctx: zmq.Context,
         slow.clear()
         pump(pub, 2.0)
         assert pub.guard_cuts == {"budget": 1}
-        drain(good)
-        pump(pub, 0.3)
-        assert drain(good) > 5, "the innocent peer keeps streaming"
+        assert streams_on(pub, good), "the innocent peer keeps streaming"
         good.close()
         burst.close()
 
