@@ -7,7 +7,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -70,6 +70,14 @@ def drain(sock: zmq.Socket) -> int:
         sock.recv_multipart()
         n += 1
     return n
+
+
+def pump_until(pub: ZmqPublisher, done: Callable[[], bool], seconds: float,
+               step: float = 0.05) -> None:
+    """Pump until ``done()`` or ``seconds`` (the caller asserts what it waited for)."""
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        pump(pub, step)
 
 
 def streams_on(pub: ZmqPublisher, sub: zmq.Socket) -> bool:
@@ -143,9 +151,7 @@ def test_a_subscriber_that_leaves_takes_its_descriptors_with_it(ctx: zmq.Context
         assert open_fds() >= before + 5 * 3, "each: the client's, libzmq's and the guard's"
         for s in subs:
             s.close()
-        deadline = time.monotonic() + 3.0
-        while (pub.subscribers or open_fds() > before) and time.monotonic() < deadline:
-            pump(pub, 0.05)
+        pump_until(pub, lambda: not pub.subscribers and open_fds() <= before, 3.0)
         assert pub.subscribers == 0
         assert open_fds() <= before
 
@@ -159,9 +165,7 @@ def test_a_subscriber_that_leaves_takes_its_descriptors_with_it(ctx: zmq.Context
         # as if the disconnect events were lost: only the check can notice
         guard._event = lambda ev: None if ev["event"] != zmq.EVENT_ACCEPTED else hear(ev)
         late.close()
-        deadline = time.monotonic() + 3.0
-        while (pub.subscribers or open_fds() > before) and time.monotonic() < deadline:
-            pump(pub, 0.05)
+        pump_until(pub, lambda: not pub.subscribers and open_fds() <= before, 3.0)
         assert peer.sock is None and pub.subscribers == 0
         assert open_fds() <= before
 
@@ -285,9 +289,7 @@ def test_a_burst_over_the_topic_limit_cuts_only_its_sender(ctx: zmq.Context,
         guard._check = lambda peers, **kw: None if slow.is_set() else measure(peers, **kw)
         for i in range(1_100):  # distinct two-byte topics, ~5 kB
             burst.setsockopt(zmq.SUBSCRIBE, i.to_bytes(2, "big"))
-        deadline = time.monotonic() + 5.0
-        while len(pub.topics) <= publisher_module.MAX_TOPICS and time.monotonic() < deadline:
-            pump(pub, 0.02)
+        pump_until(pub, lambda: len(pub.topics) > publisher_module.MAX_TOPICS, 5.0, step=0.02)
         assert len(pub.topics) > publisher_module.MAX_TOPICS  # the publisher asks to evict
         slow.clear()
         pump(pub, 2.0)
@@ -310,9 +312,7 @@ def test_evict_heaviest_cuts_the_peer_that_sent_the_most(ctx: zmq.Context,
         guard = pub._guard
         assert guard is not None
         guard.evict_heaviest()
-        deadline = time.monotonic() + 3.0
-        while pub.subscribers > 1 and time.monotonic() < deadline:
-            pump(pub, 0.05)
+        pump_until(pub, lambda: pub.subscribers <= 1, 3.0)
         assert pub.guard_cuts == {"evicted": 1}
         drain(light)
         drain(heavy)  # what it had before the cut

@@ -229,19 +229,18 @@ class SnapshotBuffer:
         with self._lock:
             st = self._states[sensor]
             st.connected = True
+            v = (x, y, z)
             if SpikeFilter.normal(st, x, y, z):  # feed's common case, without its list
-                st.last_good = (x, y, z)
-                st.sx += x
-                st.sy += y
-                st.sz += z
-                st.acc_n += 1
-                if self._newest_t is None or t > self._newest_t:
-                    self._newest_t = t
-                return
-            for s in SpikeFilter.feed(st, (x, y, z), self.spikes, sensor):
-                st.accumulate(s)
-                if self._newest_t is None or t > self._newest_t:
-                    self._newest_t = t
+                st.last_good = v
+                st.accumulate(v)
+            else:
+                final = SpikeFilter.feed(st, v, self.spikes, sensor)
+                for s in final:
+                    st.accumulate(s)
+                if not final:
+                    return
+            if self._newest_t is None or t > self._newest_t:
+                self._newest_t = t
 
     def set_buttons(self, sensor: int, mask: int) -> None:
         """Record the buttons now held on ``sensor``'s device half."""

@@ -125,6 +125,15 @@ def _peername(sock: socket.socket) -> Any:
         return None
 
 
+def _taken(request: threading.Event) -> bool:
+    """Whether ``request`` was set, clearing it if so (a request set meanwhile is served by the
+    pass that follows: it runs after the clear)."""
+    if request.is_set():
+        request.clear()
+        return True
+    return False
+
+
 def _inode(fd: int) -> int | None:
     """The inode of what ``fd`` refers to now (None: closed)."""
     try:
@@ -237,11 +246,7 @@ class PeerGuard:
                 # peers whose data waits unread (a hint: see the module docstring)
                 waiting = self._epoll.poll(0, len(self._by_dup) + 1) if self._by_dup else ()
                 now = self.clock()
-                evict, inbound = self._evict.is_set(), self._inbound.is_set()
-                if evict:  # cleared only once seen (this pass serves a request set meanwhile)
-                    self._evict.clear()
-                if inbound:
-                    self._inbound.clear()
+                evict, inbound = _taken(self._evict), _taken(self._inbound)
                 if now >= next_sweep or evict or inbound:
                     self._check(list(self._by_dup.values()), evict=evict)
                     self._sweep_unmeasured()
@@ -250,9 +255,9 @@ class PeerGuard:
                     young_due = now - last_young >= MIN_CHECK_S
                     if young_due:
                         last_young = now
-                    due_now = {id(p): p for p in self._by_dup.values()
+                    due_now = {fd: p for fd, p in self._by_dup.items()
                                if young_due and now - p.since < YOUNG_S}
-                    due_now.update((id(p), p) for fd, _ in waiting
+                    due_now.update((fd, p) for fd, _ in waiting
                                    if (p := self._by_dup.get(fd)) is not None)
                     if due_now:
                         self._check(list(due_now.values()))

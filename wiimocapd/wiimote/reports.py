@@ -37,7 +37,6 @@ __all__ = [
     "ReportId",
     "StatusReport",
     "Vec3i",
-    "buttons_of",
     "decode_accel",
     "decode_buttons",
     "parse_input",
@@ -296,18 +295,13 @@ _BUTTONS: dict[int, Buttons] = {}
 _REPORT_IDS: Final = {int(r): r for r in ReportId}
 
 
-def buttons_of(word: int) -> Buttons:
-    """The ``Buttons`` of a masked ``BB BB`` word (one object per word)."""
+def decode_buttons(p: bytes) -> Buttons:
+    """The core buttons of a payload starting ``BB BB`` [XP] (one object per word)."""
+    word = ((p[0] << 8) | p[1]) & BUTTON_MASK
     b = _BUTTONS.get(word)
     if b is None:
         b = _BUTTONS[word] = Buttons(word)
     return b
-
-
-def decode_buttons(p: bytes) -> Buttons:
-    """The core buttons of a payload starting ``BB BB`` [XP]."""
-    return buttons_of(((p[0] << 8) | p[1]) & BUTTON_MASK)
-
 
 
 def decode_accel(p: bytes) -> Vec3i:
